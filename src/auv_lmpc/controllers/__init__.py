@@ -1,0 +1,5 @@
+"""Controllers sharing the :class:`~auv_lmpc.controllers.base.Controller` interface."""
+
+from auv_lmpc.controllers.base import ControlStep, Controller, StepStatus
+
+__all__ = ["ControlStep", "Controller", "StepStatus"]

@@ -1,0 +1,99 @@
+"""Simulated plants: the true vehicle, integrated independently of the predictor.
+
+A plant integrates its model with SciPy's adaptive DOP853 (tight tolerances) under a
+zero-order hold of the commanded input over each sample, so the plant never shares the
+predictor's fixed-step RK4 discretisation. Disturbances act on the plant only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from auv_lmpc.vehicle import VehicleParams, state_derivative
+
+PLANT_RTOL = 1e-10
+PLANT_ATOL = 1e-10
+
+VectorOfTime = Callable[[float], np.ndarray]
+
+
+class Plant(Protocol):
+    """A continuous-time system driven by a piecewise-constant input."""
+
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+
+    def derivative(self, t: float, state: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """``x_dot`` at time ``t`` under ``command``."""
+        ...
+
+    def generalised_force(self, command: np.ndarray) -> np.ndarray | None:
+        """``tau`` produced by ``command`` (``None`` if the input is not a force)."""
+        ...
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """Plant-only disturbances.
+
+    Attributes
+    ----------
+    current : earth-fixed current velocity ``[V_x, V_y]`` (m/s) as a function of time,
+        or ``None``
+    tau_ext : body-frame external force ``[F_u, F_v, F_r]`` (N, N, N m) as a function of
+        time, or ``None``
+    """
+
+    current: VectorOfTime | None = None
+    tau_ext: VectorOfTime | None = None
+
+
+class DynamicPlant:
+    """The 3-DOF vehicle driven by thrusts ``T`` (N), with optional disturbances."""
+
+    state_names = ("x", "y", "psi", "u", "v", "r")
+
+    def __init__(self, params: VehicleParams, disturbances: Disturbances | None = None) -> None:
+        self.params = params
+        self.disturbances = disturbances or Disturbances()
+        self.input_names = tuple(f"T{i + 1}" for i in range(params.n_thrusters))
+
+    def generalised_force(self, command: np.ndarray) -> np.ndarray:
+        """``tau = B T``."""
+        return self.params.B @ np.asarray(command, dtype=float)
+
+    def derivative(self, t: float, state: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """Seed eq. 4 with the plant's disturbances."""
+        d = self.disturbances
+        return np.asarray(
+            state_derivative(
+                self.params,
+                state,
+                self.params.B @ command,
+                current=None if d.current is None else d.current(t),
+                tau_ext=None if d.tau_ext is None else d.tau_ext(t),
+            ),
+            dtype=float,
+        )
+
+
+def integrate_hold(
+    plant: Plant, t0: float, state: np.ndarray, command: np.ndarray, duration: float
+) -> np.ndarray:
+    """Integrate ``plant`` from ``(t0, state)`` over ``duration`` holding ``command``."""
+    sol = solve_ivp(
+        lambda t, x: plant.derivative(t, x, command),
+        (t0, t0 + duration),
+        np.asarray(state, dtype=float),
+        method="DOP853",
+        rtol=PLANT_RTOL,
+        atol=PLANT_ATOL,
+    )
+    if not sol.success:
+        raise RuntimeError(f"plant integration failed at t = {t0:g} s: {sol.message}")
+    return sol.y[:, -1]

@@ -1,0 +1,186 @@
+"""Feasible references from planar curves (seed eqs. 5–7, 15, 16).
+
+A curve ``(x_d(t), y_d(t))`` given as expressions in ``t`` is differentiated exactly with
+CasADi's algorithmic differentiation and turned into the reference state of a virtual
+vehicle of the same kinematics (seed eq. 7):
+
+    psi_d = atan2(y_d', x_d')      (unwrapped: continuous in time)
+    u_d   = sqrt(x_d'^2 + y_d'^2),  v_d = 0
+    r_d   = (x_d' y_d'' - y_d' x_d'') / (x_d'^2 + y_d'^2)
+
+together with the time derivatives the auxiliary law and the feed-forward need.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from auv_lmpc.expressions import parse_expression
+from auv_lmpc.vehicle import VehicleParams
+
+MIN_SPEED = 1e-6
+"""Smallest reference speed (m/s) for which the heading ``psi_d`` is defined."""
+
+_UNWRAP_STEP = 0.01  # s, grid on which the heading is unwrapped
+
+
+class ReferenceCurveError(ValueError):
+    """The curve does not define a feasible reference (e.g. it stops moving)."""
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """The reference evaluated at times ``t`` (arrays of shape ``(n,)`` or ``(n, 3)``).
+
+    Attributes
+    ----------
+    t : time (s)
+    eta_d : ``[x_d, y_d, psi_d]`` (m, m, rad), heading unwrapped
+    nu_d : ``[u_d, v_d, r_d]`` (m/s, m/s, rad/s), ``v_d = 0``
+    eta_d_dot : ``[x_d', y_d', r_d]``
+    eta_d_ddot : ``[x_d'', y_d'', r_d']``
+    nu_d_dot : ``[u_d', 0, r_d']``
+    """
+
+    t: np.ndarray
+    eta_d: np.ndarray
+    nu_d: np.ndarray
+    eta_d_dot: np.ndarray
+    eta_d_ddot: np.ndarray
+    nu_d_dot: np.ndarray
+
+    @property
+    def state(self) -> np.ndarray:
+        """Stacked reference state ``[eta_d, nu_d]``, shape ``(n, 6)``."""
+        return np.hstack([self.eta_d, self.nu_d])
+
+    def at(self, i: int) -> ReferenceSample:
+        """The sample at index ``i`` as a one-element sample."""
+        sl = slice(i, i + 1)
+        return ReferenceSample(
+            self.t[sl], self.eta_d[sl], self.nu_d[sl], self.eta_d_dot[sl],
+            self.eta_d_ddot[sl], self.nu_d_dot[sl],
+        )
+
+
+class Reference:
+    """A feasible reference trajectory built from a planar curve.
+
+    Parameters
+    ----------
+    x, y
+        Expressions in ``t`` (s) for the earth-frame position (m).
+
+    Examples
+    --------
+    >>> ref = Reference("0.5*t", "sin(0.5*t)")
+    >>> s = ref.evaluate([0.0])
+    >>> [round(float(v), 4) for v in s.nu_d[0]]
+    [0.7071, 0.0, 0.0]
+    """
+
+    def __init__(self, x: str, y: str) -> None:
+        self.x_expression = x
+        self.y_expression = y
+        t = ca.SX.sym("t")
+        xd = parse_expression(x, t)
+        yd = parse_expression(y, t)
+        d1 = [ca.jacobian(xd, t), ca.jacobian(yd, t)]
+        d2 = [ca.jacobian(d1[0], t), ca.jacobian(d1[1], t)]
+        speed2 = d1[0] ** 2 + d1[1] ** 2
+        u_d = ca.sqrt(speed2)
+        r_d = (d1[0] * d2[1] - d1[1] * d2[0]) / speed2
+        psi_wrapped = ca.atan2(d1[1], d1[0])
+        u_d_dot = ca.jacobian(u_d, t)
+        r_d_dot = ca.jacobian(r_d, t)
+        self._fun = ca.Function(
+            "reference",
+            [t],
+            [ca.vertcat(xd, yd, psi_wrapped, u_d, r_d, d1[0], d1[1], d2[0], d2[1], u_d_dot, r_d_dot)],
+        )
+        self._fun_map: dict[int, ca.Function] = {}
+        self._grid_end = -1.0
+        self._grid_t = np.zeros(0)
+        self._grid_psi = np.zeros(0)
+        self._extend_grid(60.0)
+
+    # ------------------------------------------------------------------ helpers
+    def _raw(self, t: np.ndarray) -> np.ndarray:
+        n = t.size
+        if n not in self._fun_map:
+            self._fun_map[n] = self._fun.map(n)
+        out = np.asarray(self._fun_map[n](t.reshape(1, -1)))
+        if not np.all(np.isfinite(out)):
+            bad = float(t[np.argmax(~np.all(np.isfinite(out), axis=0))])
+            raise ReferenceCurveError(
+                f"the reference curve is not finite (or not differentiable) at t = {bad:g} s"
+            )
+        return out
+
+    def _extend_grid(self, t_end: float) -> None:
+        t_end = max(t_end, 2.0 * max(self._grid_end, 1.0))
+        grid = np.arange(0.0, t_end + _UNWRAP_STEP, _UNWRAP_STEP)
+        raw = self._raw(grid)
+        slow = raw[3] < MIN_SPEED
+        if np.any(slow):
+            raise ReferenceCurveError(
+                f"the reference speed sqrt(x_d'^2 + y_d'^2) vanishes at t = {grid[slow][0]:g} s;"
+                " the heading atan2(y_d', x_d') is undefined there (seed eq. 7): use a curve"
+                " that keeps moving"
+            )
+        self._grid_t = grid
+        self._grid_psi = np.unwrap(raw[2])
+        self._grid_end = float(grid[-1])
+
+    def check_speed(self, t_end: float) -> None:
+        """Raise :class:`ReferenceCurveError` if the curve stops before ``t_end``."""
+        if t_end > self._grid_end:
+            self._extend_grid(t_end)
+
+    # ------------------------------------------------------------------ public
+    def evaluate(self, t: np.ndarray | list[float] | float) -> ReferenceSample:
+        """Evaluate the reference at times ``t`` (s), ``t >= 0``."""
+        tt = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
+        if tt.size and float(tt.max()) > self._grid_end:
+            self._extend_grid(float(tt.max()))
+        raw = self._raw(tt)
+        # Unwrap: add the multiple of 2 pi that brings atan2 next to the unwrapped grid.
+        near = np.interp(tt, self._grid_t, self._grid_psi)
+        psi = raw[2] + 2.0 * np.pi * np.round((near - raw[2]) / (2.0 * np.pi))
+        zeros = np.zeros_like(tt)
+        return ReferenceSample(
+            t=tt,
+            eta_d=np.column_stack([raw[0], raw[1], psi]),
+            nu_d=np.column_stack([raw[3], zeros, raw[4]]),
+            eta_d_dot=np.column_stack([raw[5], raw[6], raw[4]]),
+            eta_d_ddot=np.column_stack([raw[7], raw[8], raw[10]]),
+            nu_d_dot=np.column_stack([raw[9], zeros, raw[10]]),
+        )
+
+
+def feedforward_tau(params: VehicleParams, sample: ReferenceSample) -> np.ndarray:
+    """Feed-forward force ``tau_R`` of the reference (Shen et al. 2018 / MPC4AMVs).
+
+    ``F_uR = M_x u_d' + X_u u_d + X_u|u| u_d |u_d|``, ``F_vR = M_x u_d r_d``,
+    ``F_rR = M_psi r_d' + N_r r_d + N_r|r| r_d |r_d|`` (with ``v_d = 0`` this is the
+    model of seed eq. 3 evaluated on the reference). Shape ``(n, 3)``.
+    """
+    Mx, _, Mpsi = params.M_diag
+    ld, qd = params.linear_damping, params.quadratic_damping
+    u, r = sample.nu_d[:, 0], sample.nu_d[:, 2]
+    du, dr = sample.nu_d_dot[:, 0], sample.nu_d_dot[:, 2]
+    return np.column_stack(
+        [
+            Mx * du + ld.X_u * u + qd.X_uu * u * np.abs(u),
+            Mx * u * r,
+            Mpsi * dr + ld.N_r * r + qd.N_rr * r * np.abs(r),
+        ]
+    )
+
+
+def feedforward_thrust(params: VehicleParams, sample: ReferenceSample) -> np.ndarray:
+    """Feed-forward thrusts ``T_R = B^+ tau_R``, shape ``(n, n_thrusters)``."""
+    return feedforward_tau(params, sample) @ params.B_pinv.T

@@ -1,0 +1,184 @@
+"""The closed-loop simulator: a sampled controller in feedback with a plant.
+
+At each sampling instant ``t_k = k delta`` the controller receives the (optionally
+noisy) measured state and returns an input, which the plant holds over
+``[t_k, t_k+1)``. The result is a :class:`SimulationResult` with named arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_lmpc.controllers.base import Controller, StepStatus
+from auv_lmpc.plant import Plant, integrate_hold
+from auv_lmpc.reference import Reference, ReferenceSample
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """Gaussian measurement noise, reproducible from ``seed``.
+
+    ``std`` holds one standard deviation per state component (state units).
+    """
+
+    std: np.ndarray
+    seed: int = 0
+
+    def generator(self) -> np.random.Generator:
+        """A fresh generator for one run."""
+        return np.random.default_rng(self.seed)
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A closed-loop run, sampled at the controller's instants.
+
+    Attributes
+    ----------
+    t : ``(n + 1,)`` sampling instants (s)
+    states : ``(n + 1, nx)`` true plant state at ``t``
+    measured : ``(n + 1, nx)`` state the controller saw (equal to ``states`` without noise)
+    commands : ``(n, nu)`` input held over ``[t_k, t_k+1)``
+    tau : ``(n, 3)`` generalised force of the commands, or ``None``
+    reference : the reference evaluated at ``t``
+    status : ``(n,)`` :class:`StepStatus` values
+    solve_time_s, iterations, contraction_margin, lyapunov : ``(n,)`` per-step records
+        (``nan`` where a controller reports none)
+    controller, state_names, input_names : labels
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    measured: np.ndarray
+    commands: np.ndarray
+    tau: np.ndarray | None
+    reference: ReferenceSample
+    status: tuple[StepStatus, ...]
+    solve_time_s: np.ndarray
+    solver_time_s: np.ndarray
+    iterations: np.ndarray
+    contraction_margin: np.ndarray
+    lyapunov: np.ndarray
+    controller: str
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    sampling_period: float
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """``||p - p_ref||`` (m) at each instant."""
+        return np.linalg.norm(self.states[:, :2] - self.reference.eta_d[:, :2], axis=1)
+
+    @property
+    def heading_error(self) -> np.ndarray:
+        """``psi - psi_ref`` wrapped to ``(-pi, pi]`` (rad)."""
+        d = self.states[:, 2] - self.reference.eta_d[:, 2]
+        return np.pi - np.mod(np.pi - d, 2 * np.pi)
+
+    @property
+    def fallback_count(self) -> int:
+        """Number of steps that applied the fallback input."""
+        return sum(s.is_fallback for s in self.status)
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    reference: Reference,
+    *,
+    state0: np.ndarray,
+    duration: float,
+    command0: np.ndarray | None = None,
+    noise: MeasurementNoise | None = None,
+    on_step: Callable[[int, int], None] | None = None,
+) -> SimulationResult:
+    """Run ``controller`` against ``plant`` for ``duration`` seconds.
+
+    Parameters
+    ----------
+    plant
+        The simulated vehicle.
+    controller
+        Any object implementing :class:`~auv_lmpc.controllers.base.Controller`.
+    reference
+        The reference trajectory (for the recorded errors).
+    state0
+        Initial plant state.
+    duration
+        Simulated time (s); rounded to a whole number of sampling periods.
+    command0
+        Input applied before ``t = 0`` (the rate limit's starting point); zeros if ``None``.
+    noise
+        Measurement noise added to the state the controller sees.
+    on_step
+        Called as ``on_step(k, n)`` after each step (progress reporting).
+    """
+    delta = controller.sampling_period
+    n = int(round(duration / delta))
+    nx = len(plant.state_names)
+    nu = len(plant.input_names)
+    state = np.asarray(state0, dtype=float).copy()
+    cmd0 = np.zeros(nu) if command0 is None else np.asarray(command0, dtype=float)
+    t = delta * np.arange(n + 1)
+    states = np.empty((n + 1, nx))
+    measured = np.empty((n + 1, nx))
+    commands = np.empty((n, nu))
+    tau_list: list[np.ndarray] = []
+    status: list[StepStatus] = []
+    solve_time = np.full(n, np.nan)
+    solver_time = np.full(n, np.nan)
+    iterations = np.zeros(n, dtype=int)
+    margin = np.full(n, np.nan)
+    lyap = np.full(n, np.nan)
+    rng = noise.generator() if noise is not None else None
+
+    def measure(x: np.ndarray) -> np.ndarray:
+        if rng is None or noise is None:
+            return x.copy()
+        return x + rng.normal(0.0, 1.0, size=x.shape) * noise.std
+
+    measured[0] = measure(state)
+    controller.reset(0.0, measured[0], cmd0)
+    for k in range(n):
+        states[k] = state
+        if k > 0:
+            measured[k] = measure(state)
+        step = controller.step(float(t[k]), measured[k])
+        cmd = np.asarray(step.command, dtype=float)
+        commands[k] = cmd
+        force = plant.generalised_force(cmd)
+        if force is not None:
+            tau_list.append(force)
+        status.append(step.status)
+        solve_time[k] = step.solve_time_s
+        solver_time[k] = step.extras.get("solver_time_s", step.solve_time_s)
+        iterations[k] = step.iterations
+        if step.contraction_margin is not None:
+            margin[k] = step.contraction_margin
+        lyap[k] = step.extras.get("V", np.nan)
+        state = integrate_hold(plant, float(t[k]), state, cmd, delta)
+        if on_step is not None:
+            on_step(k + 1, n)
+    states[n] = state
+    measured[n] = measure(state)
+    return SimulationResult(
+        t=t,
+        states=states,
+        measured=measured,
+        commands=commands,
+        tau=np.array(tau_list) if tau_list else None,
+        reference=reference.evaluate(t),
+        status=tuple(status),
+        solve_time_s=solve_time,
+        solver_time_s=solver_time,
+        iterations=iterations,
+        contraction_margin=margin,
+        lyapunov=lyap,
+        controller=controller.name,
+        state_names=tuple(plant.state_names),
+        input_names=tuple(plant.input_names),
+        sampling_period=delta,
+    )
