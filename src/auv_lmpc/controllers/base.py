@@ -40,9 +40,9 @@ class ControlStep:
     status : how it was obtained
     solve_time_s : wall time of the optimiser call (0 for explicit laws)
     iterations : optimiser iterations (0 for explicit laws)
-    contraction_margin : ``V_dot(x, h(x)) - V_dot(x, u)`` at the sampling instant for
-        controllers with a contraction constraint (must be ``>= 0`` up to the solver
-        tolerance), ``None`` otherwise
+    contraction_margin : ``(V_dot(x, h(x)) - V_dot(x, u)) / |dV_dot/du|`` at the sampling
+        instant, in input units, for controllers with a contraction constraint (must be
+        ``>= 0`` up to the solver tolerance), ``None`` otherwise
     solver_message : the optimiser's return status, if any
     """
 

@@ -28,9 +28,10 @@ from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference
 from auv_lmpc.vehicle import VehicleParams
 
-CONTRACTION_TOL = 1e-6
-"""Relative tolerance on the contraction constraint when checking a solver's answer."""
-LIMIT_TOL = 1e-3
+CONTRACTION_TOL = 1e-4
+"""Tolerance (N) on the normalised contraction constraint ``c^T T_0 <= d`` when checking a
+solver's answer."""
+LIMIT_TOL = 1e-4
 """Absolute tolerance (N) on thrust and rate limits when checking a solver's answer; an
 accepted answer is then projected exactly onto the limits."""
 
@@ -158,9 +159,8 @@ class DynamicLMPC:
         _, U = ocp.unpack(w_opt)
         T0 = U[0]
         ok_solver = bool(stats.get("success", False)) and np.all(np.isfinite(w_opt))
-        c_tol = CONTRACTION_TOL * (1.0 + abs(d) + float(np.abs(c).sum()) * self.limits.magnitude.max())
         ok_limits = self.limits.admissible(T0, self._T_prev, tol=LIMIT_TOL)
-        ok_contraction = (not self.contraction) or float(c @ T0) <= d + c_tol
+        ok_contraction = (not self.contraction) or float(c @ T0) <= d + CONTRACTION_TOL
         if ok_solver and ok_limits and ok_contraction:
             T_apply = self.limits.project(T0, self._T_prev)
             status = StepStatus.OPTIMAL
@@ -171,8 +171,8 @@ class DynamicLMPC:
             T_apply = T_h
             status = StepStatus.FALLBACK_SOLVER if not ok_solver else StepStatus.FALLBACK_INFEASIBLE
             self._w = self._lam_g = self._lam_x = None
-        tau_apply = self.params.B @ T_apply
-        margin = aux.V_dot(self.params.B @ T_h) - aux.V_dot(tau_apply)
+        # Normalised margin (N): (c / |c|)^T (T_h - T) = (V_dot(h) - V_dot(T)) / |B^T sigma|.
+        margin = float(c @ (T_h - T_apply))
         self._T_prev = T_apply.copy()
         return ControlStep(
             command=T_apply,

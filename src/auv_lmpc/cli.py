@@ -1,0 +1,190 @@
+"""The ``auv-lmpc`` command line.
+
+``auv-lmpc run SCENARIO [--out DIR]`` runs a built-in or file scenario and writes its
+output folder; ``auv-lmpc scenarios`` lists the built-ins. User mistakes end with a
+message naming the field and exit code 2, never with a traceback.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from pydantic import ValidationError
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from auv_lmpc.expressions import ExpressionError
+from auv_lmpc.reference import ReferenceCurveError
+from auv_lmpc.runner import RunOutput, run_scenario, write_run
+from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Lyapunov-based MPC for trajectory tracking of autonomous underwater vehicles.",
+)
+console = Console()
+err_console = Console(stderr=True)
+
+USER_ERRORS = (ScenarioError, ExpressionError, ReferenceCurveError, FileNotFoundError)
+EXIT_USER_ERROR = 2
+
+
+def format_validation_error(source: str, exc: ValidationError) -> str:
+    """One line per invalid field, with the field's dotted path and a hint."""
+    lines = [f"invalid scenario {source!r}:"]
+    for err in exc.errors():
+        loc = [str(p) for p in err["loc"] if p not in ("function-after",)]
+        if len(loc) >= 2 and loc[0] == "controller" and not loc[1].islower() is False:
+            # drop the discriminator tag pydantic inserts (controller.lmpc.horizon)
+            if loc[1] in _controller_kinds():
+                loc = [loc[0], *loc[2:]]
+        field = ".".join(loc) or "(top level)"
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key; remove it or check its spelling"
+        elif err["type"] == "missing":
+            msg = "required key is missing"
+        elif err["type"] == "union_tag_invalid":
+            msg = f"unknown controller kind; use one of: {', '.join(_controller_kinds())}"
+        value = err.get("input")
+        shown = "" if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict) else f" (got {value!r})"
+        lines.append(f"  {field}: {msg}{shown}")
+    return "\n".join(lines)
+
+
+def _controller_kinds() -> list[str]:
+    from typing import get_args
+
+    from auv_lmpc.scenario import ControllerConfig
+
+    kinds: list[str] = []
+    inner = get_args(ControllerConfig)[0]
+    members = get_args(inner) or (inner,)
+    for member in members:
+        kinds += list(get_args(member.model_fields["kind"].annotation))
+    return kinds
+
+
+@contextmanager
+def user_errors(source: str) -> Iterator[None]:
+    """Turn user mistakes into a one-paragraph message and exit code 2."""
+    try:
+        yield
+    except ValidationError as exc:
+        err_console.print(f"[red]error:[/red] {format_validation_error(source, exc)}", highlight=False)
+        raise typer.Exit(EXIT_USER_ERROR) from None
+    except USER_ERRORS as exc:
+        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_USER_ERROR) from None
+
+
+def load_or_exit(source: str) -> Scenario:
+    """Load and fully check a scenario (including building its reference and vehicle)."""
+    with user_errors(source):
+        scenario = load_scenario(source)
+        scenario.build_reference()
+        _ = scenario.vehicle_params
+        return scenario
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def run_with_progress(scenario: Scenario, label: str | None = None) -> RunOutput:
+    """Run ``scenario`` under a progress bar."""
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} steps"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    ) as progress:
+        task = progress.add_task(label or scenario.name, total=None)
+
+        def on_step(k: int, n: int) -> None:
+            progress.update(task, completed=k, total=n)
+
+        with user_errors(scenario.name):
+            return run_scenario(scenario, on_step=on_step)
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _fmt(value: Any, unit: str = "", scale: float = 1.0, digits: int = 4) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, int):
+        return str(value)
+    return f"{value * scale:.{digits}g}{unit}"
+
+
+def summary_table(metrics: dict[str, Any], title: str) -> Table:
+    """The end-of-run summary."""
+    table = Table(title=title, show_header=True, header_style="bold")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    rows = [
+        ("position IAE", _fmt(metrics["iae_position"], " m·s")),
+        ("position RMSE", _fmt(metrics["rmse_position"], " m")),
+        ("final position error", _fmt(metrics["final_position_error"], " mm", 1e3)),
+        ("converged within 5 cm at", _fmt(metrics["convergence_time_s"], " s")),
+        ("peak |thrust|", _fmt(metrics["max_abs_thrust"], "")),
+        ("peak |thrust step|", _fmt(metrics["max_abs_thrust_step"], "")),
+        ("limit violations (thrust / rate)",
+         f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}"),
+        ("fallbacks", str(metrics["fallback_count"])),
+        ("contraction violations", str(metrics["contraction_violations"])),
+        ("solve time median / p95 / max",
+         " / ".join(_fmt(metrics[k], " ms", 1e3, 3)
+                    for k in ("solve_time_median_s", "solve_time_p95_s", "solve_time_max_s"))),
+    ]
+    for name, value in rows:
+        table.add_row(name, value)
+    return table
+
+
+def default_out_dir(name: str) -> Path:
+    """A new folder ``runs/<name>-<timestamp>``."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{name}-{stamp}"
+    out, i = base, 1
+    while out.exists():
+        out = base.with_name(f"{base.name}-{i}")
+        i += 1
+    return out
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path.")],
+    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-TIME).")] = None,
+) -> None:
+    """Run a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
+    sc = load_or_exit(scenario)
+    out_dir = out if out is not None else default_out_dir(sc.name)
+    output = run_with_progress(sc)
+    write_run(output, out_dir)
+    console.print(summary_table(output.metrics, f"{sc.name} — {sc.controller.kind}"))
+    console.print(f"outputs written to [bold]{out_dir}[/bold]")
+
+
+@app.command()
+def scenarios() -> None:
+    """List the built-in scenarios."""
+    table = Table(show_header=True, header_style="bold")
+    table.add_column("name")
+    table.add_column("description")
+    for name, description in builtin_scenarios().items():
+        table.add_row(name, description)
+    console.print(table)
+
+
+def main() -> None:  # pragma: no cover - console entry point
+    """Console entry point."""
+    app()

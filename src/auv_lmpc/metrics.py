@@ -1,0 +1,106 @@
+"""Closed-loop performance and constraint metrics, computed from sampled arrays only.
+
+Every metric is a function of the arrays written to ``trajectory.csv`` (sampling
+instants, states, references, commands, statuses, solve times, contraction margins),
+so a reader can recompute ``metrics.json`` from the CSV. Integrals use the trapezoidal
+rule on the sampling grid, except those of the input, which is held constant (ZOH).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_lmpc.limits import InputLimits
+
+CONVERGENCE_RADIUS = 0.05
+"""Position error (m) within which the vehicle counts as converged."""
+LIMIT_TOL = 1e-6
+"""Absolute tolerance for counting limit violations (input units)."""
+CONTRACTION_TOL = 1e-3
+"""Tolerance (N, normalised contraction margin) for counting contraction violations."""
+
+
+@dataclass(frozen=True)
+class TrajectoryArrays:
+    """The sampled arrays a metric needs (as read back from ``trajectory.csv``)."""
+
+    t: np.ndarray
+    eta: np.ndarray
+    eta_ref: np.ndarray
+    commands: np.ndarray
+    fallback: np.ndarray
+    solve_time_s: np.ndarray
+    contraction_margin: np.ndarray
+
+
+def convergence_time(t: np.ndarray, error: np.ndarray, radius: float = CONVERGENCE_RADIUS) -> float:
+    """First instant after which ``error`` stays below ``radius`` (``nan`` if never)."""
+    above = np.nonzero(error >= radius)[0]
+    if above.size == 0:
+        return float(t[0])
+    if above[-1] == error.size - 1:
+        return float("nan")
+    return float(t[above[-1] + 1])
+
+
+def compute_metrics(
+    data: TrajectoryArrays, limits: InputLimits, command0: np.ndarray | None = None
+) -> dict[str, float | int | None]:
+    """Compute the metrics of one run.
+
+    Parameters
+    ----------
+    data
+        The sampled run.
+    limits
+        The input limits the controller had to respect.
+    command0
+        The input applied before ``t = 0`` (start of the rate limit); zeros if ``None``.
+
+    Returns
+    -------
+    A flat dict of JSON-serialisable numbers (``None`` where undefined).
+    """
+    t = data.t
+    dt = np.diff(t)
+    pos_err = np.linalg.norm(data.eta[:, :2] - data.eta_ref[:, :2], axis=1)
+    dpsi = data.eta[:, 2] - data.eta_ref[:, 2]
+    head_err = np.abs(np.pi - np.mod(np.pi - dpsi, 2 * np.pi))
+    duration = float(t[-1] - t[0])
+    U = data.commands
+    prev = np.zeros(U.shape[1]) if command0 is None else np.asarray(command0, dtype=float)
+    steps = np.diff(np.vstack([prev, U]), axis=0)
+    solve = data.solve_time_s[np.isfinite(data.solve_time_s)]
+    margin = data.contraction_margin[np.isfinite(data.contraction_margin)]
+    conv = convergence_time(t, pos_err)
+
+    def _opt(x: float) -> float | None:
+        return None if not np.isfinite(x) else float(x)
+
+    return {
+        "duration_s": duration,
+        "steps": int(U.shape[0]),
+        "iae_position": float(np.trapezoid(pos_err, t)),
+        "rmse_position": float(np.sqrt(np.trapezoid(pos_err**2, t) / duration)),
+        "iae_heading": float(np.trapezoid(head_err, t)),
+        "rmse_heading": float(np.sqrt(np.trapezoid(head_err**2, t) / duration)),
+        "final_position_error": float(pos_err[-1]),
+        "final_heading_error": float(head_err[-1]),
+        "max_position_error_after_5s": (
+            float(np.max(pos_err[t >= 5.0])) if np.any(t >= 5.0) else None
+        ),
+        "convergence_time_s": _opt(conv),
+        "control_effort": float(np.sum(np.sum(U**2, axis=1) * dt)),
+        "total_input_variation": float(np.abs(steps).sum()),
+        "max_abs_thrust": float(np.abs(U).max()),
+        "max_abs_thrust_step": float(np.abs(steps).max()),
+        "thrust_limit_violations": int(np.sum(np.any(np.abs(U) > limits.magnitude + LIMIT_TOL, axis=1))),
+        "rate_limit_violations": int(np.sum(np.any(np.abs(steps) > limits.step + LIMIT_TOL, axis=1))),
+        "fallback_count": int(np.sum(data.fallback)),
+        "contraction_violations": int(np.sum(margin < -CONTRACTION_TOL)),
+        "solve_time_median_s": _opt(float(np.median(solve))) if solve.size else None,
+        "solve_time_p95_s": _opt(float(np.percentile(solve, 95))) if solve.size else None,
+        "solve_time_max_s": _opt(float(np.max(solve))) if solve.size else None,
+    }

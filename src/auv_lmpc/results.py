@@ -1,0 +1,129 @@
+"""Writing and reading run outputs: ``trajectory.csv`` and ``metrics.json``.
+
+``trajectory.csv`` has one row per sampling instant ``t_k``: the state at ``t_k``, the
+reference at ``t_k`` and the input held on ``[t_k, t_k+1)``; the last row holds the
+final state with empty input cells. Numbers are written at full precision (shortest
+round-trip representation), so metrics recomputed from the file equal the originals.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from auv_lmpc.limits import InputLimits
+from auv_lmpc.metrics import TrajectoryArrays, compute_metrics
+from auv_lmpc.simulation import SimulationResult
+
+REF_COLUMNS = ("x_ref", "y_ref", "psi_ref", "u_ref", "v_ref", "r_ref")
+TAU_COLUMNS = ("tau_u", "tau_v", "tau_r")
+STEP_COLUMNS = ("solve_time_s", "solver_time_s", "iterations", "status", "contraction_margin", "V")
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, str):
+        return value
+    if value is None:
+        return ""
+    v = float(value)
+    if not np.isfinite(v):
+        return ""
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    return repr(v)
+
+
+def trajectory_columns(result: SimulationResult) -> list[str]:
+    """Column names of ``trajectory.csv`` for ``result``."""
+    cols = ["t", *result.state_names, *REF_COLUMNS, *result.input_names]
+    if result.tau is not None:
+        cols += list(TAU_COLUMNS)
+    return cols + list(STEP_COLUMNS)
+
+
+def write_trajectory_csv(result: SimulationResult, path: Path) -> None:
+    """Write ``trajectory.csv``."""
+    n = result.commands.shape[0]
+    ref = result.reference.state
+    with Path(path).open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(trajectory_columns(result))
+        for k in range(n + 1):
+            row: list[Any] = [result.t[k], *result.states[k], *ref[k]]
+            if k < n:
+                row += list(result.commands[k])
+                if result.tau is not None:
+                    row += list(result.tau[k])
+                row += [
+                    result.solve_time_s[k],
+                    result.solver_time_s[k],
+                    int(result.iterations[k]),
+                    result.status[k].value,
+                    result.contraction_margin[k],
+                    result.lyapunov[k],
+                ]
+            else:
+                n_empty = len(result.input_names) + (3 if result.tau is not None else 0)
+                row += [None] * (n_empty + len(STEP_COLUMNS))
+            writer.writerow([_cell(v) for v in row])
+
+
+def read_trajectory_csv(path: Path) -> dict[str, np.ndarray]:
+    """Read ``trajectory.csv`` back into named columns (empty cells become ``nan``;
+    the ``status`` column stays text)."""
+    with Path(path).open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{path}: no rows")
+    out: dict[str, np.ndarray] = {}
+    for name in rows[0]:
+        values = [r[name] for r in rows]
+        if name == "status":
+            out[name] = np.array(values, dtype=object)
+        else:
+            out[name] = np.array([float(v) if v != "" else np.nan for v in values])
+    return out
+
+
+def arrays_from_result(result: SimulationResult) -> TrajectoryArrays:
+    """The metric inputs of a result."""
+    return TrajectoryArrays(
+        t=result.t,
+        eta=result.states[:, :3],
+        eta_ref=result.reference.eta_d,
+        commands=result.commands,
+        fallback=np.array([s.is_fallback for s in result.status], dtype=bool),
+        solve_time_s=result.solve_time_s,
+        contraction_margin=result.contraction_margin,
+    )
+
+
+def arrays_from_csv(columns: dict[str, np.ndarray], input_names: list[str]) -> TrajectoryArrays:
+    """The metric inputs recomputed from the columns of ``trajectory.csv``."""
+    n = columns["t"].size - 1
+    status = columns["status"][:n]
+    return TrajectoryArrays(
+        t=columns["t"],
+        eta=np.column_stack([columns["x"], columns["y"], columns["psi"]]),
+        eta_ref=np.column_stack([columns["x_ref"], columns["y_ref"], columns["psi_ref"]]),
+        commands=np.column_stack([columns[c][:n] for c in input_names]),
+        fallback=np.array([str(s).startswith("fallback") for s in status], dtype=bool),
+        solve_time_s=columns["solve_time_s"][:n],
+        contraction_margin=columns["contraction_margin"][:n],
+    )
+
+
+def result_metrics(
+    result: SimulationResult, limits: InputLimits, command0: np.ndarray | None = None
+) -> dict[str, Any]:
+    """Metrics of ``result`` plus its controller label."""
+    return {"controller": result.controller, **compute_metrics(arrays_from_result(result), limits, command0)}
+
+
+def write_metrics_json(metrics: dict[str, Any], path: Path) -> None:
+    """Write ``metrics.json`` (sorted keys, ``null`` for undefined values)."""
+    Path(path).write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")

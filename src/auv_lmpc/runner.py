@@ -1,0 +1,70 @@
+"""Run a scenario end to end and write its output folder."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from auv_lmpc.limits import InputLimits
+from auv_lmpc.plots import plot_control_input, plot_tracking_error, plot_trajectory
+from auv_lmpc.results import result_metrics, write_metrics_json, write_trajectory_csv
+from auv_lmpc.scenario import Scenario
+from auv_lmpc.simulation import SimulationResult, simulate
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    """A finished run: the simulation, its metrics and the limits it was held to."""
+
+    scenario: Scenario
+    result: SimulationResult
+    metrics: dict[str, Any]
+    limits: InputLimits
+
+
+def run_scenario(
+    scenario: Scenario, *, on_step: Callable[[int, int], None] | None = None
+) -> RunOutput:
+    """Simulate ``scenario`` and compute its metrics (no files written)."""
+    reference = scenario.build_reference()
+    controller = scenario.build_controller(reference)
+    plant = scenario.build_plant()
+    command0 = np.zeros(len(plant.input_names))
+    result = simulate(
+        plant,
+        controller,
+        reference,
+        state0=scenario.initial_state.state,
+        duration=scenario.duration,
+        command0=command0,
+        on_step=on_step,
+    )
+    metrics = result_metrics(result, controller.limits, command0)
+    metrics["scenario"] = scenario.name
+    return RunOutput(scenario, result, metrics, controller.limits)
+
+
+def write_run(run: RunOutput, out_dir: Path) -> list[Path]:
+    """Write ``trajectory.csv``, ``metrics.json``, ``scenario.toml`` and the figures."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {
+        "trajectory.csv": lambda p: write_trajectory_csv(run.result, p),
+        "metrics.json": lambda p: write_metrics_json(run.metrics, p),
+        "scenario.toml": lambda p: p.write_text(run.scenario.resolved_toml()),
+        "trajectory.png": lambda p: plot_trajectory(
+            [run.result], p, title=f"{run.scenario.name}: trajectory in the X–Y plane"),
+        "tracking_error.png": lambda p: plot_tracking_error(
+            [run.result], p, title=f"{run.scenario.name}: tracking error"),
+        "control_input.png": lambda p: plot_control_input(
+            [run.result], p, run.limits, title=f"{run.scenario.name}: control inputs"),
+    }
+    written = []
+    for name, write in files.items():
+        path = out_dir / name
+        write(path)
+        written.append(path)
+    return written
