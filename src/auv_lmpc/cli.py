@@ -40,11 +40,10 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
     """One line per invalid field, with the field's dotted path and a hint."""
     lines = [f"invalid scenario {source!r}:"]
     for err in exc.errors():
-        loc = [str(p) for p in err["loc"] if p not in ("function-after",)]
-        if len(loc) >= 2 and loc[0] == "controller" and not loc[1].islower() is False:
+        loc = [str(p) for p in err["loc"]]
+        if len(loc) >= 2 and loc[0] == "controller" and loc[1] in _controller_kinds():
             # drop the discriminator tag pydantic inserts (controller.lmpc.horizon)
-            if loc[1] in _controller_kinds():
-                loc = [loc[0], *loc[2:]]
+            loc = [loc[0], *loc[2:]]
         field = ".".join(loc) or "(top level)"
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
@@ -54,7 +53,11 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
         elif err["type"] == "union_tag_invalid":
             msg = f"unknown controller kind; use one of: {', '.join(_controller_kinds())}"
         value = err.get("input")
-        shown = "" if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict) else f" (got {value!r})"
+        shown = (
+            ""
+            if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict)
+            else f" (got {value!r})"
+        )
         lines.append(f"  {field}: {msg}{shown}")
     return "\n".join(lines)
 
@@ -78,7 +81,9 @@ def user_errors(source: str) -> Iterator[None]:
     try:
         yield
     except ValidationError as exc:
-        err_console.print(f"[red]error:[/red] {format_validation_error(source, exc)}", highlight=False)
+        err_console.print(
+            f"[red]error:[/red] {format_validation_error(source, exc)}", highlight=False
+        )
         raise typer.Exit(EXIT_USER_ERROR) from None
     except USER_ERRORS as exc:
         err_console.print(f"[red]error:[/red] {exc}", highlight=False)
@@ -136,13 +141,19 @@ def summary_table(metrics: dict[str, Any], title: str) -> Table:
         ("converged within 5 cm at", _fmt(metrics["convergence_time_s"], " s")),
         ("peak |thrust|", _fmt(metrics["max_abs_thrust"], "")),
         ("peak |thrust step|", _fmt(metrics["max_abs_thrust_step"], "")),
-        ("limit violations (thrust / rate)",
-         f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}"),
+        (
+            "limit violations (thrust / rate)",
+            f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}",
+        ),
         ("fallbacks", str(metrics["fallback_count"])),
         ("contraction violations", str(metrics["contraction_violations"])),
-        ("solve time median / p95 / max",
-         " / ".join(_fmt(metrics[k], " ms", 1e3, 3)
-                    for k in ("solve_time_median_s", "solve_time_p95_s", "solve_time_max_s"))),
+        (
+            "solve time median / p95 / max",
+            " / ".join(
+                _fmt(metrics[k], " ms", 1e3, 3)
+                for k in ("solve_time_median_s", "solve_time_p95_s", "solve_time_max_s")
+            ),
+        ),
     ]
     for name, value in rows:
         table.add_row(name, value)
@@ -163,7 +174,9 @@ def default_out_dir(name: str) -> Path:
 @app.command()
 def run(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path.")],
-    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-TIME).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-TIME).")
+    ] = None,
 ) -> None:
     """Run a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
     sc = load_or_exit(scenario)

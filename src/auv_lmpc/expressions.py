@@ -79,7 +79,9 @@ def parse_expression(text: str, t: ca.SX) -> ca.SX:
 
 
 def _translate(node: ast.AST, t: ca.SX, text: str) -> ca.SX:
-    if isinstance(node, ast.Constant) and type(node.value) in (int, float):
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+        if isinstance(node.value, bool):
+            raise ExpressionError(f"booleans are not allowed in {text!r}")
         value = float(node.value)
         if not math.isfinite(value):
             raise ExpressionError(f"non-finite constant in {text!r}")
@@ -94,7 +96,9 @@ def _translate(node: ast.AST, t: ca.SX, text: str) -> ca.SX:
             f"(constants: {', '.join(CONSTANTS)})"
         )
     if isinstance(node, ast.BinOp) and type(node.op) in _BINARY:
-        return _BINARY[type(node.op)](_translate(node.left, t, text), _translate(node.right, t, text))
+        return _BINARY[type(node.op)](
+            _translate(node.left, t, text), _translate(node.right, t, text)
+        )
     if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY:
         return _UNARY[type(node.op)](_translate(node.operand, t, text))
     if isinstance(node, ast.Call):

@@ -64,5 +64,6 @@ class InputLimits:
         """Whether ``value`` satisfies both limits (with absolute tolerance ``tol``)."""
         value = np.asarray(value, dtype=float)
         lo, hi = self.box(previous)
-        return bool(np.all(np.isfinite(value)) and np.all(value >= lo - tol)
-                    and np.all(value <= hi + tol))
+        return bool(
+            np.all(np.isfinite(value)) and np.all(value >= lo - tol) and np.all(value <= hi + tol)
+        )

@@ -96,8 +96,12 @@ def compute_metrics(
         "total_input_variation": float(np.abs(steps).sum()),
         "max_abs_thrust": float(np.abs(U).max()),
         "max_abs_thrust_step": float(np.abs(steps).max()),
-        "thrust_limit_violations": int(np.sum(np.any(np.abs(U) > limits.magnitude + LIMIT_TOL, axis=1))),
-        "rate_limit_violations": int(np.sum(np.any(np.abs(steps) > limits.step + LIMIT_TOL, axis=1))),
+        "thrust_limit_violations": int(
+            np.sum(np.any(np.abs(U) > limits.magnitude + LIMIT_TOL, axis=1))
+        ),
+        "rate_limit_violations": int(
+            np.sum(np.any(np.abs(steps) > limits.step + LIMIT_TOL, axis=1))
+        ),
         "fallback_count": int(np.sum(data.fallback)),
         "contraction_violations": int(np.sum(margin < -CONTRACTION_TOL)),
         "solve_time_median_s": _opt(float(np.median(solve))) if solve.size else None,

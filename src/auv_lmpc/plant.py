@@ -56,12 +56,12 @@ class Disturbances:
 class DynamicPlant:
     """The 3-DOF vehicle driven by thrusts ``T`` (N), with optional disturbances."""
 
-    state_names = ("x", "y", "psi", "u", "v", "r")
+    state_names: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
 
     def __init__(self, params: VehicleParams, disturbances: Disturbances | None = None) -> None:
         self.params = params
         self.disturbances = disturbances or Disturbances()
-        self.input_names = tuple(f"T{i + 1}" for i in range(params.n_thrusters))
+        self.input_names: tuple[str, ...] = tuple(f"T{i + 1}" for i in range(params.n_thrusters))
 
     def generalised_force(self, command: np.ndarray) -> np.ndarray:
         """``tau = B T``."""

@@ -27,7 +27,10 @@ def _colors(n: int, colors: Sequence[str] | None) -> list[str]:
 
 
 def plot_trajectory(
-    results: Sequence[SimulationResult], path: Path, *, colors: Sequence[str] | None = None,
+    results: Sequence[SimulationResult],
+    path: Path,
+    *,
+    colors: Sequence[str] | None = None,
     title: str | None = None,
 ) -> None:
     """The path in the x–y plane (seed Figs. 2 and 5)."""
@@ -35,8 +38,13 @@ def plot_trajectory(
     fig, ax = plt.subplots(figsize=(6.4, 5.0))
     ref = results[0].reference
     t_fine = np.linspace(results[0].t[0], results[0].t[-1], 2000)
-    ax.plot(np.interp(t_fine, ref.t, ref.eta_d[:, 0]), np.interp(t_fine, ref.t, ref.eta_d[:, 1]),
-            color="black", lw=1.6, label="reference")
+    ax.plot(
+        np.interp(t_fine, ref.t, ref.eta_d[:, 0]),
+        np.interp(t_fine, ref.t, ref.eta_d[:, 1]),
+        color="black",
+        lw=1.6,
+        label="reference",
+    )
     for res, col in zip(results, cols, strict=True):
         ax.plot(res.states[:, 0], res.states[:, 1], color=col, lw=1.3, label=res.controller)
         ax.plot(res.states[0, 0], res.states[0, 1], "o", color=col, ms=5)
@@ -52,7 +60,10 @@ def plot_trajectory(
 
 
 def plot_tracking_error(
-    results: Sequence[SimulationResult], path: Path, *, colors: Sequence[str] | None = None,
+    results: Sequence[SimulationResult],
+    path: Path,
+    *,
+    colors: Sequence[str] | None = None,
     title: str | None = None,
 ) -> None:
     """Errors ``x - x_d``, ``y - y_d``, ``psi - psi_d`` over time (seed Figs. 3 and 6)."""
@@ -77,8 +88,12 @@ def plot_tracking_error(
 
 
 def plot_control_input(
-    results: Sequence[SimulationResult], path: Path, limits: InputLimits, *,
-    colors: Sequence[str] | None = None, title: str | None = None,
+    results: Sequence[SimulationResult],
+    path: Path,
+    limits: InputLimits,
+    *,
+    colors: Sequence[str] | None = None,
+    title: str | None = None,
 ) -> None:
     """Held inputs (thrusts) and generalised forces over time (seed Figs. 4 and 7).
 
@@ -90,8 +105,9 @@ def plot_control_input(
     has_tau = first.tau is not None
     n_rows = max(n_in, 3 if has_tau else 0)
     n_cols = 2 if has_tau else 1
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(6.4 * n_cols * 0.8, 1.7 * n_rows + 1),
-                             sharex=True, squeeze=False)
+    fig, axes = plt.subplots(
+        n_rows, n_cols, figsize=(6.4 * n_cols * 0.8, 1.7 * n_rows + 1), sharex=True, squeeze=False
+    )
     for res, col in zip(results, cols, strict=True):
         t_edges = res.t
         for i in range(n_in):
@@ -112,7 +128,9 @@ def plot_control_input(
             axes[j, 1].grid(True, alpha=0.3)
         for j in range(3, n_rows):
             axes[j, 1].set_visible(False)
-        axes[min(2, n_rows - 1), 1].set_xlabel("t (s)")
+        last = min(2, n_rows - 1)
+        axes[last, 1].set_xlabel("t (s)")
+        axes[last, 1].tick_params(labelbottom=True)
     axes[n_in - 1, 0].set_xlabel("t (s)")
     axes[0, 0].legend(loc="best", fontsize=8)
     fig.suptitle(title or "Control inputs")

@@ -25,6 +25,8 @@ MIN_SPEED = 1e-6
 """Smallest reference speed (m/s) for which the heading ``psi_d`` is defined."""
 
 _UNWRAP_STEP = 0.01  # s, grid on which the heading is unwrapped
+MAX_HEADING_STEP = 0.5
+"""Largest heading change (rad) between unwrapping grid points (i.e. |r_d| <= 50 rad/s)."""
 
 
 class ReferenceCurveError(ValueError):
@@ -61,8 +63,12 @@ class ReferenceSample:
         """The sample at index ``i`` as a one-element sample."""
         sl = slice(i, i + 1)
         return ReferenceSample(
-            self.t[sl], self.eta_d[sl], self.nu_d[sl], self.eta_d_dot[sl],
-            self.eta_d_ddot[sl], self.nu_d_dot[sl],
+            self.t[sl],
+            self.eta_d[sl],
+            self.nu_d[sl],
+            self.eta_d_dot[sl],
+            self.eta_d_ddot[sl],
+            self.nu_d_dot[sl],
         )
 
 
@@ -99,7 +105,11 @@ class Reference:
         self._fun = ca.Function(
             "reference",
             [t],
-            [ca.vertcat(xd, yd, psi_wrapped, u_d, r_d, d1[0], d1[1], d2[0], d2[1], u_d_dot, r_d_dot)],
+            [
+                ca.vertcat(
+                    xd, yd, psi_wrapped, u_d, r_d, d1[0], d1[1], d2[0], d2[1], u_d_dot, r_d_dot
+                )
+            ],
         )
         self._fun_map: dict[int, ca.Function] = {}
         self._grid_end = -1.0
@@ -131,8 +141,18 @@ class Reference:
                 " the heading atan2(y_d', x_d') is undefined there (seed eq. 7): use a curve"
                 " that keeps moving"
             )
+        psi = np.unwrap(raw[2])
+        jumps = np.abs(np.diff(psi))
+        if jumps.size and float(jumps.max()) > MAX_HEADING_STEP:
+            k = int(np.argmax(jumps))
+            raise ReferenceCurveError(
+                f"the reference heading atan2(y_d', x_d') turns by {jumps[k]:.2f} rad within "
+                f"{_UNWRAP_STEP} s near t = {grid[k]:g} s: the curve (nearly) stops or has a "
+                "cusp there, so no vehicle can follow it (seed eq. 7): use a smooth curve "
+                "that keeps moving"
+            )
         self._grid_t = grid
-        self._grid_psi = np.unwrap(raw[2])
+        self._grid_psi = psi
         self._grid_end = float(grid[-1])
 
     def check_speed(self, t_end: float) -> None:
@@ -146,7 +166,7 @@ class Reference:
         tt = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
         if tt.size and float(tt.max()) > self._grid_end:
             self._extend_grid(float(tt.max()))
-        raw = self._raw(tt)
+        raw = self._raw(tt) + 0.0  # + 0.0 turns -0.0 into 0.0 for clean output
         # Unwrap: add the multiple of 2 pi that brings atan2 next to the unwrapped grid.
         near = np.interp(tt, self._grid_t, self._grid_psi)
         psi = raw[2] + 2.0 * np.pi * np.round((near - raw[2]) / (2.0 * np.pi))

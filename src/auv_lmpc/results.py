@@ -121,7 +121,10 @@ def result_metrics(
     result: SimulationResult, limits: InputLimits, command0: np.ndarray | None = None
 ) -> dict[str, Any]:
     """Metrics of ``result`` plus its controller label."""
-    return {"controller": result.controller, **compute_metrics(arrays_from_result(result), limits, command0)}
+    return {
+        "controller": result.controller,
+        **compute_metrics(arrays_from_result(result), limits, command0),
+    }
 
 
 def write_metrics_json(metrics: dict[str, Any], path: Path) -> None:

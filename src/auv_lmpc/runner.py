@@ -56,11 +56,14 @@ def write_run(run: RunOutput, out_dir: Path) -> list[Path]:
         "metrics.json": lambda p: write_metrics_json(run.metrics, p),
         "scenario.toml": lambda p: p.write_text(run.scenario.resolved_toml()),
         "trajectory.png": lambda p: plot_trajectory(
-            [run.result], p, title=f"{run.scenario.name}: trajectory in the X–Y plane"),
+            [run.result], p, title=f"{run.scenario.name}: trajectory in the X–Y plane"
+        ),
         "tracking_error.png": lambda p: plot_tracking_error(
-            [run.result], p, title=f"{run.scenario.name}: tracking error"),
+            [run.result], p, title=f"{run.scenario.name}: tracking error"
+        ),
         "control_input.png": lambda p: plot_control_input(
-            [run.result], p, run.limits, title=f"{run.scenario.name}: control inputs"),
+            [run.result], p, run.limits, title=f"{run.scenario.name}: control inputs"
+        ),
     }
     written = []
     for name, write in files.items():

@@ -139,7 +139,9 @@ class LMPCConfig(BaseModel):
         """Thrust magnitude and per-step limits."""
         t_max = self.thrust_max if self.thrust_max is not None else params.thrust_max
         n = params.n_thrusters
-        return InputLimits(np.full(n, t_max), np.full(n, self.thrust_rate_max * self.sampling_period))
+        return InputLimits(
+            np.full(n, t_max), np.full(n, self.thrust_rate_max * self.sampling_period)
+        )
 
 
 ControllerConfig = Annotated[LMPCConfig, Field(discriminator="kind")]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -11,7 +11,7 @@ import numpy as np
 from auv_lmpc.limits import InputLimits
 
 
-class StepStatus(str, Enum):
+class StepStatus(StrEnum):
     """How a controller produced the input it returned."""
 
     OPTIMAL = "optimal"

@@ -144,7 +144,12 @@ class DynamicLMPC:
 
         w0 = self._initial_guess(state, ref, T_h)
         args: dict[str, Any] = {
-            "x0": w0, "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "lbg": ocp.lbg, "ubg": ocp.ubg,
+            "x0": w0,
+            "p": p,
+            "lbx": ocp.lbx,
+            "ubx": ocp.ubx,
+            "lbg": ocp.lbg,
+            "ubg": ocp.ubg,
         }
         if self._lam_g is not None:
             args["lam_g0"], args["lam_x0"] = self._lam_g, self._lam_x

@@ -100,7 +100,7 @@ class TrackingOCP:
         lbg: list[np.ndarray] = []
         ubg: list[np.ndarray] = []
         Q, R, P = (ca.DM(np.asarray(v, dtype=float)) for v in (weights.Q, weights.R, weights.P))
-        J = 0
+        J = ca.SX(0)
         self._x_index: list[np.ndarray] = []
         self._u_index: list[np.ndarray] = []
         offset = 0
@@ -161,8 +161,13 @@ class TrackingOCP:
     ) -> np.ndarray:
         """Stack the parameter vector; ``x_ref`` has shape ``(N + 1, 6)``."""
         return np.concatenate(
-            [np.asarray(x0, float), np.asarray(T_prev, float), np.asarray(x_ref, float).reshape(-1),
-             np.asarray(c, float), [float(d)]]
+            [
+                np.asarray(x0, float),
+                np.asarray(T_prev, float),
+                np.asarray(x_ref, float).reshape(-1),
+                np.asarray(c, float),
+                [float(d)],
+            ]
         )
 
     def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:

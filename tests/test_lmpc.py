@@ -1,0 +1,102 @@
+"""The dynamic LMPC in closed loop on the seed's two cases (seed §IV, FALCON.md §7)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_lmpc.controllers.base import StepStatus
+from auv_lmpc.metrics import CONTRACTION_TOL
+from auv_lmpc.plant import DynamicPlant
+from auv_lmpc.scenario import load_scenario
+from auv_lmpc.simulation import simulate
+
+CASES = ("case1", "case2")
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_thrusts_within_limits(case_runs, case):
+    run = case_runs[case]
+    U = run.result.commands
+    assert np.all(np.isfinite(U))
+    assert np.abs(U).max() <= 500.0
+    steps = np.diff(np.vstack([np.zeros(4), U]), axis=0)
+    assert np.abs(steps).max() <= 200.0 + 1e-9  # 1000 N/s * 0.2 s, from rest
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_contraction_holds_where_the_solver_succeeded(case_runs, case):
+    res = case_runs[case].result
+    ok = np.array([s is StepStatus.OPTIMAL for s in res.status])
+    assert ok.sum() >= 0.95 * ok.size
+    assert np.all(res.contraction_margin[ok] >= -CONTRACTION_TOL)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_tracking_converges(case_runs, case):
+    res = case_runs[case].result
+    err = res.position_error
+    assert err[-1] < 0.01
+    assert err[res.t >= 5.0].max() < 0.05
+
+
+@pytest.mark.parametrize(("case", "iae"), [("case1", 0.50), ("case2", 0.96)])
+def test_iae_near_independent_reference(case_runs, case, iae):
+    # FALCON.md §7: an independent implementation measured 0.50 / 0.96 m s.
+    assert case_runs[case].metrics["iae_position"] == pytest.approx(iae, rel=0.25)
+
+
+def test_lmpc_beats_its_own_auxiliary_law(case_runs):
+    # The backstepping law alone (clipped) has IAE ~28.7 m s on case 1 (FALCON.md §7);
+    # the LMPC's first move is at least as contractive as the clipped law's.
+    assert case_runs["case1"].metrics["iae_position"] < 2.0
+
+
+def test_forced_solver_failure_falls_back_to_admissible_thrust():
+    sc = load_scenario("case1")
+    sc = sc.model_copy(
+        update={
+            "controller": sc.controller.model_copy(
+                update={"ipopt": sc.controller.ipopt.model_copy(update={"max_iter": 1})}
+            )
+        }
+    )
+    ref = sc.build_reference()
+    ctrl = sc.build_controller(ref)
+    res = simulate(
+        DynamicPlant(sc.vehicle_params), ctrl, ref, state0=sc.initial_state.state, duration=4.0
+    )
+    assert all(s is StepStatus.FALLBACK_SOLVER for s in res.status)
+    assert res.fallback_count == len(res.status)
+    U = res.commands
+    assert np.abs(U).max() <= 500.0
+    assert np.abs(np.diff(np.vstack([np.zeros(4), U]), axis=0)).max() <= 200.0 + 1e-9
+    np.testing.assert_allclose(res.contraction_margin, 0.0, atol=1e-12)
+
+
+def test_answer_violating_contraction_is_rejected(falcon):
+    """If the optimiser returned a first move breaking eq. 9f, the controller falls back."""
+    sc = load_scenario("case1")
+    ref = sc.build_reference()
+    ctrl = sc.build_controller(ref)
+    ctrl.reset(0.0, sc.initial_state.state, np.zeros(4))
+    real_solver = ctrl.solver
+
+    class Tampered:
+        def __call__(self, **args):
+            sol = real_solver(**args)
+            w = np.asarray(sol["x"]).ravel().copy()
+            X, U = ctrl.ocp.unpack(w)
+            p = np.asarray(args["p"]).ravel()
+            c, d = p[-5:-1], p[-1]
+            U[0] = 200.0 * np.sign(c)  # inside the thrust and rate boxes, maximal c^T T0
+            assert c @ U[0] > d + 1.0  # precondition: this move breaks eq. 9f
+            return {**sol, "x": ctrl.ocp.pack(X, U)}
+
+        def stats(self):
+            return real_solver.stats()
+
+    ctrl.solver = Tampered()
+    step = ctrl.step(0.0, sc.initial_state.state)
+    assert step.status is StepStatus.FALLBACK_INFEASIBLE
+    assert ctrl.limits.admissible(step.command, np.zeros(4), tol=0.0)
