@@ -145,6 +145,8 @@ def _bad(tmp_path: Path, text: str) -> tuple[int, str]:
             "initial_state.eta.1",
             "finite",
         ),
+        ("duration = 40.0", "duration = 40.1", "duration", "whole number"),
+        ("thrust_max = 500.0", "thrust_max = 600.0", "controller.thrust_max", "exceeds"),
     ],
 )
 def test_bad_scenario_is_a_clean_error(tmp_path, old, new, field, hint):

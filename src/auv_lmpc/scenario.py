@@ -138,6 +138,11 @@ class LMPCConfig(BaseModel):
     def limits(self, params: VehicleParams) -> InputLimits:
         """Thrust magnitude and per-step limits."""
         t_max = self.thrust_max if self.thrust_max is not None else params.thrust_max
+        if t_max > params.thrust_max:
+            raise ScenarioError(
+                f"controller.thrust_max ({t_max:g} N) exceeds the thruster limit of vehicle "
+                f"{params.name!r} ({params.thrust_max:g} N); lower it or edit the vehicle file"
+            )
         n = params.n_thrusters
         return InputLimits(
             np.full(n, t_max), np.full(n, self.thrust_rate_max * self.sampling_period)
@@ -161,11 +166,18 @@ class Scenario(BaseModel):
     base_dir: Path | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")
-    def _check_horizon(self) -> Scenario:
-        if self.duration < self.controller.sampling_period:
-            raise ValueError("duration must be at least one sampling period")
-        if self.duration / self.controller.sampling_period > 1_000_000:
-            raise ValueError("duration / sampling_period exceeds 1e6 steps")
+    def _check_duration(self) -> Scenario:
+        delta = self.controller.sampling_period
+        steps = self.duration / delta
+        if steps < 1.0 - 1e-9:
+            raise ValueError("duration must be at least one controller.sampling_period")
+        if steps > 1_000_000:
+            raise ValueError("duration / controller.sampling_period exceeds 1e6 steps")
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError(
+                f"duration ({self.duration:g} s) must be a whole number of "
+                f"controller.sampling_period ({delta:g} s); e.g. {round(steps) * delta:g}"
+            )
         return self
 
     # ------------------------------------------------------------------ building
