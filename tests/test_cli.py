@@ -167,3 +167,23 @@ def test_unknown_scenario_name_and_bad_toml(tmp_path):
     assert code == 2 and "cusp" in output
     code, output = _bad(tmp_path, CASE1.replace('model = "falcon"', 'model = "nope.toml"'))
     assert code == 2 and "nope.toml" in output
+
+
+def test_scenario_can_point_at_its_own_vehicle_file(tmp_path):
+    vehicle = (Path(__file__).parents[1] / "src/auv_lmpc/data/vehicles/falcon.toml").read_text()
+    (tmp_path / "heavy.toml").write_text(
+        vehicle.replace('name = "falcon"', 'name = "heavy"').replace("mass = 116.0", "mass = 150.0")
+    )
+    text = CASE1.replace('model = "falcon"', 'model = "heavy.toml"').replace(
+        "duration = 40.0", "duration = 4.0"
+    )
+    (tmp_path / "sc.toml").write_text(text)
+    sc = load_scenario(tmp_path / "sc.toml")
+    assert sc.vehicle_params.name == "heavy"
+    assert sc.vehicle_params.rigid_body.mass == 150.0
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(tmp_path / "sc.toml"), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    resolved = tomllib.loads((out / "scenario.toml").read_text())
+    assert Path(resolved["vehicle"]["model"]).is_absolute()
+    assert load_scenario(out / "scenario.toml").vehicle_params.rigid_body.mass == 150.0

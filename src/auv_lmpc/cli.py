@@ -145,6 +145,11 @@ def summary_table(metrics: dict[str, Any], title: str) -> Table:
             "limit violations (thrust / rate)",
             f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}",
         ),
+        (
+            "steps at thrust / rate limit / contraction",
+            f"{metrics['thrust_limit_active_steps']} / {metrics['rate_limit_active_steps']} / "
+            f"{metrics['contraction_active_steps']} of {metrics['steps']}",
+        ),
         ("fallbacks", str(metrics["fallback_count"])),
         ("contraction violations", str(metrics["contraction_violations"])),
         (

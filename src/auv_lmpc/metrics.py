@@ -18,6 +18,8 @@ CONVERGENCE_RADIUS = 0.05
 """Position error (m) within which the vehicle counts as converged."""
 LIMIT_TOL = 1e-6
 """Absolute tolerance for counting limit violations (input units)."""
+ACTIVE_TOL = 1e-3
+"""Distance (input units) to a limit within which the limit counts as active."""
 CONTRACTION_TOL = 1e-3
 """Tolerance (N, normalised contraction margin) for counting contraction violations."""
 
@@ -102,7 +104,14 @@ def compute_metrics(
         "rate_limit_violations": int(
             np.sum(np.any(np.abs(steps) > limits.step + LIMIT_TOL, axis=1))
         ),
+        "thrust_limit_active_steps": int(
+            np.sum(np.any(np.abs(U) >= limits.magnitude - ACTIVE_TOL, axis=1))
+        ),
+        "rate_limit_active_steps": int(
+            np.sum(np.any(np.abs(steps) >= limits.step - ACTIVE_TOL, axis=1))
+        ),
         "fallback_count": int(np.sum(data.fallback)),
+        "contraction_active_steps": int(np.sum(np.abs(margin) <= CONTRACTION_TOL)),
         "contraction_violations": int(np.sum(margin < -CONTRACTION_TOL)),
         "solve_time_median_s": _opt(float(np.median(solve))) if solve.size else None,
         "solve_time_p95_s": _opt(float(np.percentile(solve, 95))) if solve.size else None,
