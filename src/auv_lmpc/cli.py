@@ -19,7 +19,15 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from auv_lmpc.compare import (
+    DEFAULT_CONTROLLERS,
+    ComparisonError,
+    parse_controllers,
+    run_comparison,
+    write_comparison,
+)
 from auv_lmpc.expressions import ExpressionError
+from auv_lmpc.plant_config import PlantSignalError
 from auv_lmpc.reference import ReferenceCurveError
 from auv_lmpc.runner import RunOutput, run_scenario, write_run
 from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
@@ -32,7 +40,14 @@ app = typer.Typer(
 console = Console()
 err_console = Console(stderr=True)
 
-USER_ERRORS = (ScenarioError, ExpressionError, ReferenceCurveError, FileNotFoundError)
+USER_ERRORS = (
+    ScenarioError,
+    ExpressionError,
+    ReferenceCurveError,
+    PlantSignalError,
+    ComparisonError,
+    FileNotFoundError,
+)
 EXIT_USER_ERROR = 2
 
 
@@ -91,6 +106,7 @@ def load_or_exit(source: str) -> Scenario:
         scenario = load_scenario(source)
         scenario.build_reference()
         _ = scenario.vehicle_params
+        scenario.plant.check_signals(scenario.duration)
         return scenario
     raise AssertionError("unreachable")  # pragma: no cover
 
@@ -172,6 +188,76 @@ def run(
     write_run(output, out_dir)
     console.print(summary_table(output.metrics, f"{sc.name} — {sc.controller.kind}"))
     console.print(f"outputs written to [bold]{out_dir}[/bold]")
+
+
+@app.command()
+def compare(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path.")],
+    controllers: Annotated[
+        str, typer.Option("--controllers", help="Comma-separated controller kinds.")
+    ] = ",".join(DEFAULT_CONTROLLERS),
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-compare-TIME).")
+    ] = None,
+) -> None:
+    """Run several controllers on one scenario; write overlaid figures, comparison.csv,
+    report.md and a self-contained report.html."""
+    with user_errors("--controllers"):
+        kinds = parse_controllers(controllers)
+    sc = load_or_exit(scenario)
+    out_dir = out if out is not None else default_out_dir(f"{sc.name}-compare")
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(),
+        TextColumn("{task.completed}/{task.total} steps"), TimeElapsedColumn(),
+        console=console,
+    ) as progress:
+
+        def on_run(kind: str) -> Any:
+            task = progress.add_task(f"{sc.name} — {kind}", total=None)
+            return lambda k, n: progress.update(task, completed=k, total=n)
+
+        with user_errors(sc.name):
+            comparison = run_comparison(sc, kinds, on_run=on_run)
+    write_comparison(comparison, out_dir)
+    console.print(comparison_table(comparison.rows(), f"{sc.name}: comparison"))
+    console.print(f"report written to [bold]{out_dir / 'report.md'}[/bold] (and report.html)")
+
+
+def comparison_table(rows: list[dict[str, Any]], title: str) -> Table:
+    """The metrics of several runs side by side."""
+    from auv_lmpc.report import metrics_table
+
+    data = metrics_table(rows)
+    table = Table(title=title, show_header=True, header_style="bold")
+    for i, head in enumerate(data.header):
+        table.add_column(head, justify="left" if i < 2 else "right")
+    for row in data.rows:
+        table.add_row(*row)
+    return table
+
+
+@app.command()
+def reproduce(
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: runs/reproduce-TIME).")
+    ] = None,
+) -> None:
+    """Regenerate the seed's Figs. 2–7 (Case 1, Case 2) and the comparison with backstepping."""
+    from auv_lmpc.reproduce import reproduce as run_reproduce
+
+    out_dir = out if out is not None else default_out_dir("reproduce")
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(),
+        TextColumn("{task.completed}/{task.total} steps"), TimeElapsedColumn(),
+        console=console,
+    ) as progress:
+
+        def on_run(case: str, key: str) -> Any:
+            task = progress.add_task(f"{case} — {key}", total=None)
+            return lambda k, n: progress.update(task, completed=k, total=n)
+
+        run_reproduce(out_dir, on_run=on_run)
+    console.print(f"figures and report written to [bold]{out_dir}[/bold] (report.md, report.html)")
 
 
 @app.command()

@@ -33,6 +33,8 @@ class TrajectoryArrays:
     fallback: np.ndarray
     solve_time_s: np.ndarray
     contraction_margin: np.ndarray
+    saturated: np.ndarray | None = None
+    """1/0 per step where an explicit law reports clipping of its input, else ``nan``."""
 
 
 def convergence_time(t: np.ndarray, error: np.ndarray, radius: float = CONVERGENCE_RADIUS) -> float:
@@ -75,6 +77,7 @@ def compute_metrics(
     solve = data.solve_time_s[np.isfinite(data.solve_time_s)]
     margin = data.contraction_margin[np.isfinite(data.contraction_margin)]
     conv = convergence_time(t, pos_err)
+    sat = None if data.saturated is None else data.saturated[np.isfinite(data.saturated)]
 
     def _opt(x: float) -> float | None:
         return None if not np.isfinite(x) else float(x)
@@ -100,6 +103,7 @@ def compute_metrics(
         "rate_limit_violations": int(np.sum(np.any(np.abs(steps) > limits.step + LIMIT_TOL, axis=1))),
         "fallback_count": int(np.sum(data.fallback)),
         "contraction_violations": int(np.sum(margin < -CONTRACTION_TOL)),
+        "saturated_steps": int(np.sum(sat > 0.5)) if sat is not None and sat.size else None,
         "solve_time_median_s": _opt(float(np.median(solve))) if solve.size else None,
         "solve_time_p95_s": _opt(float(np.percentile(solve, 95))) if solve.size else None,
         "solve_time_max_s": _opt(float(np.max(solve))) if solve.size else None,

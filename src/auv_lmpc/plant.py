@@ -47,10 +47,13 @@ class Disturbances:
         or ``None``
     tau_ext : body-frame external force ``[F_u, F_v, F_r]`` (N, N, N m) as a function of
         time, or ``None``
+    current_rate : ``dV_c/dt`` (m/s^2) for a time-varying current, or ``None`` (constant).
+        With ``nu = nu_r + R^T V_c`` it adds ``R^T dV_c/dt`` to ``nu_dot``.
     """
 
     current: VectorOfTime | None = None
     tau_ext: VectorOfTime | None = None
+    current_rate: VectorOfTime | None = None
 
 
 class DynamicPlant:
@@ -70,7 +73,7 @@ class DynamicPlant:
     def derivative(self, t: float, state: np.ndarray, command: np.ndarray) -> np.ndarray:
         """Seed eq. 4 with the plant's disturbances."""
         d = self.disturbances
-        return np.asarray(
+        xdot = np.asarray(
             state_derivative(
                 self.params,
                 state,
@@ -79,7 +82,14 @@ class DynamicPlant:
                 tau_ext=None if d.tau_ext is None else d.tau_ext(t),
             ),
             dtype=float,
-        )
+        ).reshape(-1)
+        if d.current is not None and d.current_rate is not None:
+            # nu_c_dot = R^T V_c_dot + (d R^T/dt) V_c; state_derivative has the second term.
+            ax, ay = d.current_rate(t)
+            c, s = np.cos(state[2]), np.sin(state[2])
+            xdot[3] += c * ax + s * ay
+            xdot[4] += -s * ax + c * ay
+        return xdot
 
 
 def integrate_hold(

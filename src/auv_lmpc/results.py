@@ -21,7 +21,10 @@ from auv_lmpc.simulation import SimulationResult
 
 REF_COLUMNS = ("x_ref", "y_ref", "psi_ref", "u_ref", "v_ref", "r_ref")
 TAU_COLUMNS = ("tau_u", "tau_v", "tau_r")
-STEP_COLUMNS = ("solve_time_s", "solver_time_s", "iterations", "status", "contraction_margin", "V")
+STEP_COLUMNS = (
+    "solve_time_s", "solver_time_s", "iterations", "status", "contraction_margin", "V",
+    "saturated",
+)
 
 
 def _cell(value: Any) -> str:
@@ -35,6 +38,11 @@ def _cell(value: Any) -> str:
     if isinstance(value, (int, np.integer)):
         return str(int(value))
     return repr(v)
+
+
+def format_cell(value: Any) -> str:
+    """A CSV cell: shortest round-trip float, integer, text, or empty for None/nan."""
+    return _cell(value)
 
 
 def trajectory_columns(result: SimulationResult) -> list[str]:
@@ -65,6 +73,7 @@ def write_trajectory_csv(result: SimulationResult, path: Path) -> None:
                     result.status[k].value,
                     result.contraction_margin[k],
                     result.lyapunov[k],
+                    np.nan if result.saturated is None else result.saturated[k],
                 ]
             else:
                 n_empty = len(result.input_names) + (3 if result.tau is not None else 0)
@@ -99,6 +108,7 @@ def arrays_from_result(result: SimulationResult) -> TrajectoryArrays:
         fallback=np.array([s.is_fallback for s in result.status], dtype=bool),
         solve_time_s=result.solve_time_s,
         contraction_margin=result.contraction_margin,
+        saturated=result.saturated,
     )
 
 
@@ -114,6 +124,7 @@ def arrays_from_csv(columns: dict[str, np.ndarray], input_names: list[str]) -> T
         fallback=np.array([str(s).startswith("fallback") for s in status], dtype=bool),
         solve_time_s=columns["solve_time_s"][:n],
         contraction_margin=columns["contraction_margin"][:n],
+        saturated=columns["saturated"][:n] if "saturated" in columns else None,
     )
 
 

@@ -41,6 +41,7 @@ def run_scenario(
         state0=scenario.initial_state.state,
         duration=scenario.duration,
         command0=command0,
+        noise=scenario.plant.build_noise(),
         on_step=on_step,
     )
     metrics = result_metrics(result, controller.limits, command0)

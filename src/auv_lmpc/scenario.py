@@ -25,12 +25,15 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
+from auv_lmpc.controllers.backstepping import BacksteppingController
 from auv_lmpc.controllers.base import Controller
 from auv_lmpc.controllers.lmpc import DynamicLMPC
 from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.controllers.pid import PIDController, PIDGains
 from auv_lmpc.expressions import parse_expression
 from auv_lmpc.limits import InputLimits
-from auv_lmpc.plant import DynamicPlant, Plant
+from auv_lmpc.plant import Plant
+from auv_lmpc.plant_config import PlantConfig
 from auv_lmpc.reference import Reference
 from auv_lmpc.vehicle import BUILTIN_VEHICLES, VehicleParams, load_vehicle
 
@@ -142,7 +145,83 @@ class LMPCConfig(BaseModel):
         return InputLimits(np.full(n, t_max), np.full(n, self.thrust_rate_max * self.sampling_period))
 
 
-ControllerConfig = Annotated[LMPCConfig, Field(discriminator="kind")]
+def _thrust_limits(
+    params: VehicleParams, thrust_max: float | None, rate_max: float, sampling_period: float
+) -> InputLimits:
+    t_max = thrust_max if thrust_max is not None else params.thrust_max
+    n = params.n_thrusters
+    return InputLimits(np.full(n, t_max), np.full(n, rate_max * sampling_period))
+
+
+TUNED_BACKSTEPPING_GAINS = BacksteppingGains(
+    Lambda=(1.0, 1.0, 1.0), Kp=(800.0, 800.0, 80.0), Kd=(800.0, 800.0, 80.0)
+)
+"""Gains of the stand-alone backstepping baseline, tuned on Case 1 and Case 2 (sweep of
+``Kp = Kd`` over 1-1000 in x, y and 10-100 in yaw): position IAE 0.68 / 1.16 m s. The
+MPC4AMVs gains (all ones), which the LMPC uses as its auxiliary law, give 28.8 / 5.9 m s
+because ``Kp = 1 N/m`` is a negligible spring for a 284 kg vehicle."""
+
+
+class BacksteppingConfig(BaseModel):
+    """The backstepping law alone, allocated with ``B^+`` and clipped to the thrust and
+    rate limits (``kind = "backstepping"``)."""
+
+    model_config = _STRICT
+    kind: Literal["backstepping"] = "backstepping"
+    sampling_period: PositiveFloat = 0.2
+    thrust_max: PositiveFloat | None = Field(
+        default=None, description="N per thruster; default: the vehicle file's limit"
+    )
+    thrust_rate_max: PositiveFloat = Field(default=1000.0, description="N/s per thruster")
+    gains: BacksteppingGains = TUNED_BACKSTEPPING_GAINS
+
+    def build(self, params: VehicleParams, reference: Reference) -> Controller:
+        """Instantiate the controller for ``params`` and ``reference``."""
+        return BacksteppingController(
+            params,
+            reference,
+            BacksteppingLaw(params, self.gains),
+            sampling_period=self.sampling_period,
+            limits=self.limits(params),
+            name=self.kind,
+        )
+
+    def limits(self, params: VehicleParams) -> InputLimits:
+        """Thrust magnitude and per-step limits."""
+        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
+
+
+class PIDConfig(BaseModel):
+    """Nonlinear PID + reference feed-forward with anti-windup (``kind = "pid"``)."""
+
+    model_config = _STRICT
+    kind: Literal["pid"] = "pid"
+    sampling_period: PositiveFloat = 0.2
+    thrust_max: PositiveFloat | None = Field(
+        default=None, description="N per thruster; default: the vehicle file's limit"
+    )
+    thrust_rate_max: PositiveFloat = Field(default=1000.0, description="N/s per thruster")
+    gains: PIDGains = PIDGains()
+
+    def build(self, params: VehicleParams, reference: Reference) -> Controller:
+        """Instantiate the controller for ``params`` and ``reference``."""
+        return PIDController(
+            params,
+            reference,
+            self.gains,
+            sampling_period=self.sampling_period,
+            limits=self.limits(params),
+            name=self.kind,
+        )
+
+    def limits(self, params: VehicleParams) -> InputLimits:
+        """Thrust magnitude and per-step limits."""
+        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
+
+
+ControllerConfig = Annotated[
+    LMPCConfig | BacksteppingConfig | PIDConfig, Field(discriminator="kind")
+]
 
 
 class Scenario(BaseModel):
@@ -156,6 +235,7 @@ class Scenario(BaseModel):
     initial_state: InitialState
     vehicle: VehicleConfig = VehicleConfig()
     controller: ControllerConfig
+    plant: PlantConfig = PlantConfig()
     base_dir: Path | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")
@@ -190,8 +270,9 @@ class Scenario(BaseModel):
         return self.controller.build(self.vehicle_params, ref)
 
     def build_plant(self) -> Plant:
-        """The simulated vehicle."""
-        return DynamicPlant(self.vehicle_params)
+        """The simulated vehicle, with the ``[plant]`` disturbances and mismatch."""
+        self.plant.check_signals(self.duration)
+        return self.plant.build(self.vehicle_params)
 
     def resolved_toml(self) -> str:
         """The fully resolved scenario as TOML (defaults filled in)."""
@@ -264,7 +345,9 @@ def step_count(scenario: Scenario) -> int:
 
 
 __all__ = [
+    "BacksteppingConfig",
     "LMPCConfig",
+    "PIDConfig",
     "Scenario",
     "ScenarioError",
     "builtin_scenarios",

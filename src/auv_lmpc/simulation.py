@@ -47,6 +47,8 @@ class SimulationResult:
     status : ``(n,)`` :class:`StepStatus` values
     solve_time_s, iterations, contraction_margin, lyapunov : ``(n,)`` per-step records
         (``nan`` where a controller reports none)
+    saturated : ``(n,)`` 1.0 where an explicit law's input was clipped to the limits, 0.0
+        where it was not, ``nan`` where the controller does not report it
     controller, state_names, input_names : labels
     """
 
@@ -66,6 +68,7 @@ class SimulationResult:
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
     sampling_period: float
+    saturated: np.ndarray | None = None
 
     @property
     def position_error(self) -> np.ndarray:
@@ -133,6 +136,7 @@ def simulate(
     iterations = np.zeros(n, dtype=int)
     margin = np.full(n, np.nan)
     lyap = np.full(n, np.nan)
+    saturated = np.full(n, np.nan)
     rng = noise.generator() if noise is not None else None
 
     def measure(x: np.ndarray) -> np.ndarray:
@@ -159,6 +163,7 @@ def simulate(
         if step.contraction_margin is not None:
             margin[k] = step.contraction_margin
         lyap[k] = step.extras.get("V", np.nan)
+        saturated[k] = step.extras.get("saturated", np.nan)
         state = integrate_hold(plant, float(t[k]), state, cmd, delta)
         if on_step is not None:
             on_step(k + 1, n)
@@ -181,4 +186,5 @@ def simulate(
         state_names=tuple(plant.state_names),
         input_names=tuple(plant.input_names),
         sampling_period=delta,
+        saturated=saturated,
     )

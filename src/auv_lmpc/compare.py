@@ -1,0 +1,262 @@
+"""Run several controllers on one scenario and write a comparison folder.
+
+Every controller sees the same plant (including the scenario's ``[plant]``
+disturbances, mismatch and noise seed), the same reference, the same initial state and
+the same duration. The scenario's ``[controller]`` table is swapped for each ``kind``
+while the settings the controllers share are kept: the sampling period and the thrust
+and rate limits always; for ``lmpc`` <-> ``nmpc`` also the horizon, weights, gains and
+solver settings (they share one config class). A baseline's own tuning (e.g. the PID
+gains) comes from the scenario when its ``kind`` is the scenario's, else from its
+documented defaults.
+
+The folder holds one subfolder per controller (the ``auv-lmpc run`` layout:
+``trajectory.csv``, ``metrics.json``, ``scenario.toml``, figures), the overlaid figures
+``trajectory.png``, ``tracking_error.png``, ``control_input.png``, the table
+``comparison.csv`` (one row per controller, column ``controller`` = its ``kind``, then
+the ``metrics.json`` keys) and the reports ``report.md`` and ``report.html``
+(:mod:`auv_lmpc.report`).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, get_args
+
+from pydantic import BaseModel
+
+from auv_lmpc.plots import plot_control_input, plot_tracking_error, plot_trajectory
+from auv_lmpc.report import Section, metrics_table, write_reports
+from auv_lmpc.results import format_cell
+from auv_lmpc.runner import RunOutput, run_scenario, write_run
+from auv_lmpc.scenario import ControllerConfig, Scenario
+
+DEFAULT_CONTROLLERS = ("lmpc", "nmpc", "backstepping", "pid")
+CONTROLLER_COLORS = {
+    "lmpc": "tab:red",
+    "nmpc": "tab:blue",
+    "backstepping": "tab:green",
+    "pid": "tab:orange",
+}
+"""Fixed colours so every figure uses the same one per controller (LMPC red, as in the
+seed; the reference is black)."""
+_SPARE_COLORS = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+SHARED_SETTINGS = ("sampling_period", "thrust_max", "thrust_rate_max")
+"""Controller settings carried over to every controller of a comparison."""
+
+
+class ComparisonError(ValueError):
+    """The list of controllers to compare is invalid (the message says why)."""
+
+
+def controller_config_classes() -> dict[str, type[BaseModel]]:
+    """The registry of controller ``kind`` -> scenario config class."""
+    union = get_args(ControllerConfig)[0]
+    members = get_args(union) or (union,)
+    out: dict[str, type[BaseModel]] = {}
+    for member in members:
+        for kind in get_args(member.model_fields["kind"].annotation):
+            out[str(kind)] = member
+    return out
+
+
+def parse_controllers(text: str) -> tuple[str, ...]:
+    """Parse ``"lmpc,nmpc,pid"``; raise :class:`ComparisonError` on unknown or repeated kinds.
+
+    Examples
+    --------
+    >>> parse_controllers("lmpc, pid")
+    ('lmpc', 'pid')
+    """
+    kinds = tuple(k.strip() for k in text.split(",") if k.strip())
+    known = controller_config_classes()
+    if not kinds:
+        raise ComparisonError("--controllers: give at least one controller kind")
+    unknown = [k for k in kinds if k not in known]
+    if unknown:
+        raise ComparisonError(
+            f"--controllers: unknown kind {unknown[0]!r}; use one of: {', '.join(known)}"
+        )
+    if len(set(kinds)) != len(kinds):
+        raise ComparisonError("--controllers: each kind may appear only once")
+    return kinds
+
+
+def controller_variant(scenario: Scenario, kind: str) -> Scenario:
+    """``scenario`` with its controller replaced by one of ``kind`` (shared settings kept)."""
+    classes = controller_config_classes()
+    if kind not in classes:
+        raise ComparisonError(f"unknown controller kind {kind!r}; use one of: {', '.join(classes)}")
+    current = scenario.controller
+    target = classes[kind]
+    if isinstance(current, target):
+        data = current.model_dump()
+    else:
+        data = {
+            key: getattr(current, key)
+            for key in SHARED_SETTINGS
+            if key in target.model_fields and hasattr(current, key)
+        }
+    data["kind"] = kind
+    config = target.model_validate(data)
+    return scenario.model_copy(update={"controller": config})
+
+
+def color_for(kind: str, index: int) -> str:
+    """The fixed colour of ``kind`` (a spare colour for unlisted kinds)."""
+    return CONTROLLER_COLORS.get(kind, _SPARE_COLORS[index % len(_SPARE_COLORS)])
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The runs of one comparison, in the requested order."""
+
+    scenario: Scenario
+    runs: dict[str, RunOutput]
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """Controller kinds, in order."""
+        return tuple(self.runs)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One metrics row per controller, ``controller`` first."""
+        return [{**run.metrics, "controller": kind} for kind, run in self.runs.items()]
+
+
+def run_comparison(
+    scenario: Scenario,
+    kinds: Sequence[str] = DEFAULT_CONTROLLERS,
+    *,
+    on_run: Callable[[str], Callable[[int, int], None] | None] | None = None,
+) -> Comparison:
+    """Run every controller of ``kinds`` on ``scenario``.
+
+    Parameters
+    ----------
+    scenario
+        The scenario (its controller is replaced per kind, its plant is kept).
+    kinds
+        Controller kinds, e.g. ``("lmpc", "pid")``.
+    on_run
+        Called with each kind before its run; may return a per-step progress callback.
+    """
+    runs: dict[str, RunOutput] = {}
+    for kind in kinds:
+        variant = controller_variant(scenario, kind)
+        progress = on_run(kind) if on_run is not None else None
+        runs[kind] = run_scenario(variant, on_step=progress)
+    return Comparison(scenario, runs)
+
+
+def metric_columns(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """``controller`` then every other metrics key, sorted (as in ``metrics.json``)."""
+    keys = sorted({k for row in rows for k in row} - {"controller"})
+    return ["controller", *keys]
+
+
+def write_comparison_csv(rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """Write ``comparison.csv`` (full-precision numbers, empty cells for undefined)."""
+    columns = metric_columns(rows)
+    with Path(path).open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([format_cell(row.get(c)) for c in columns])
+
+
+def write_comparison(comparison: Comparison, out_dir: Path) -> list[Path]:
+    """Write the comparison folder; return the files written."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for kind, run in comparison.runs.items():
+        written += write_run(run, out_dir / kind)
+    results = [run.result for run in comparison.runs.values()]
+    colors = [color_for(k, i) for i, k in enumerate(comparison.kinds)]
+    limits = next(iter(comparison.runs.values())).limits
+    name = comparison.scenario.name
+    figures = {
+        "trajectory.png": lambda p: plot_trajectory(
+            results, p, colors=colors, title=f"{name}: trajectory in the X–Y plane"),
+        "tracking_error.png": lambda p: plot_tracking_error(
+            results, p, colors=colors, title=f"{name}: tracking error"),
+        "control_input.png": lambda p: plot_control_input(
+            results, p, limits, colors=colors, title=f"{name}: control inputs"),
+    }
+    for fname, draw in figures.items():
+        draw(out_dir / fname)
+        written.append(out_dir / fname)
+    rows = comparison.rows()
+    write_comparison_csv(rows, out_dir / "comparison.csv")
+    written.append(out_dir / "comparison.csv")
+    sections = [
+        Section("Setup", paragraphs=comparison_intro(comparison)),
+        Section("Figures", figures=list(FIGURE_CAPTIONS.items())),
+        Section(
+            "Metrics",
+            paragraphs=[
+                "Integrals over the run on the sampling grid (trapezoidal; the input held "
+                "constant over each sample). Counts are numbers of sampling steps; '—' "
+                "means not applicable (e.g. no optimiser, no contraction constraint)."
+            ],
+            table=metrics_table(rows),
+        ),
+    ]
+    written += write_reports(out_dir, f"Controller comparison — {name}", sections)
+    return written
+
+
+FIGURE_CAPTIONS = {
+    "trajectory.png": "Trajectory in the X–Y plane (reference black).",
+    "tracking_error.png": "Tracking errors x − x_d, y − y_d, ψ − ψ_d.",
+    "control_input.png": "Thrusts T1–T4 (limits dashed) and generalised forces.",
+}
+
+
+def comparison_intro(comparison: Comparison) -> list[str]:
+    """Paragraphs describing the setup of a comparison."""
+    sc = comparison.scenario
+    first = next(iter(comparison.runs.values()))
+    lim = first.limits
+    plant = sc.plant
+    if plant.is_nominal:
+        plant_text = "nominal plant (no current, no external force, no mismatch, no noise)"
+    else:
+        parts = []
+        if plant.hydrodynamic_factor != 1.0:
+            parts.append(f"hydrodynamic coefficients ×{plant.hydrodynamic_factor:g}")
+        if plant.current is not None:
+            parts.append(f"current V_c = [{', '.join(map(str, plant.current))}] m/s")
+        if plant.tau_ext is not None:
+            parts.append(f"external body force [{', '.join(map(str, plant.tau_ext))}] N, N, N m")
+        if plant.noise is not None:
+            parts.append(
+                f"measurement noise std [{', '.join(f'{v:g}' for v in plant.noise.std)}], "
+                f"seed {plant.noise.seed}"
+            )
+        plant_text = "plant with " + "; ".join(parts) + " (controllers use the nominal model)"
+    return [
+        f"Scenario `{sc.name}`: {sc.description}",
+        f"Duration {sc.duration:g} s, sampling period {sc.controller.sampling_period:g} s, "
+        f"thrust limit ±{lim.magnitude[0]:g} N and step limit ±{lim.step[0]:g} N per sample "
+        f"per thruster; {plant_text}.",
+        "Controllers: " + ", ".join(f"`{k}`" for k in comparison.kinds) + ". Each run's "
+        "trajectory.csv, metrics.json and scenario.toml are in its own subfolder; "
+        "comparison.csv holds every metric at full precision.",
+    ]
+
+
+__all__ = [
+    "CONTROLLER_COLORS",
+    "DEFAULT_CONTROLLERS",
+    "Comparison",
+    "ComparisonError",
+    "controller_config_classes",
+    "controller_variant",
+    "parse_controllers",
+    "run_comparison",
+    "write_comparison",
+    "write_comparison_csv",
+]

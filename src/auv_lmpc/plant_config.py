@@ -1,0 +1,175 @@
+"""The ``[plant]`` scenario section: disturbances and model mismatch of the simulated plant.
+
+Everything here acts on the plant only; the controller keeps the nominal vehicle model.
+A scenario may set
+
+* ``hydrodynamic_factor``: the plant's added mass and damping are this multiple of the
+  nominal ones (:meth:`~auv_lmpc.vehicle.VehicleParams.scaled`; 1.3 = all +30 %, as in
+  the MPC4AMVs robustness runs);
+* ``current``: the earth-fixed ocean current ``[V_x, V_y]`` (m/s), each component a
+  number or an expression of ``t`` (s); it enters through the relative velocity
+  ``nu_r = nu - R^T V_c`` (Fossen 2011 §10.3);
+* ``tau_ext``: an external body-frame force ``[F_u, F_v, F_r]`` (N, N, N m), numbers or
+  expressions of ``t``;
+* ``[plant.noise]``: Gaussian measurement noise, one standard deviation per state
+  component (m, m, rad, m/s, m/s, rad/s) and a seed.
+
+Examples
+--------
+>>> cfg = PlantConfig(current=(0.2, "0.1*sin(0.05*t)"), hydrodynamic_factor=1.3)
+>>> from auv_lmpc.vehicle import load_vehicle
+>>> plant = cfg.build(load_vehicle("falcon"))
+>>> [round(float(v), 3) for v in plant.disturbances.current(0.0)]
+[0.2, 0.0]
+>>> plant.params.M_diag[0] > load_vehicle("falcon").M_diag[0]
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Annotated
+
+import casadi as ca
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from auv_lmpc.expressions import parse_expression
+from auv_lmpc.plant import Disturbances, DynamicPlant
+from auv_lmpc.simulation import MeasurementNoise
+from auv_lmpc.vehicle import VehicleParams
+
+_STRICT = ConfigDict(frozen=True, extra="forbid")
+Component = Annotated[float, Field(allow_inf_nan=False)] | str
+"""A signal component: a finite number or an expression of ``t`` (s)."""
+
+
+class PlantSignalError(ValueError):
+    """A disturbance signal is not defined (finite) over the run."""
+
+
+def _check_components(value: tuple[float | str, ...]) -> tuple[float | str, ...]:
+    for item in value:
+        if isinstance(item, str):
+            parse_expression(item, ca.SX.sym("t"))
+    return value
+
+
+class NoiseConfig(BaseModel):
+    """Gaussian measurement noise on ``[x, y, psi, u, v, r]``."""
+
+    model_config = _STRICT
+    std: tuple[
+        Annotated[float, Field(ge=0, allow_inf_nan=False)],
+        Annotated[float, Field(ge=0, allow_inf_nan=False)],
+        Annotated[float, Field(ge=0, allow_inf_nan=False)],
+        Annotated[float, Field(ge=0, allow_inf_nan=False)],
+        Annotated[float, Field(ge=0, allow_inf_nan=False)],
+        Annotated[float, Field(ge=0, allow_inf_nan=False)],
+    ] = Field(description="standard deviations (m, m, rad, m/s, m/s, rad/s)")
+    seed: int = Field(default=0, ge=0)
+
+    def build(self) -> MeasurementNoise:
+        """The simulator's noise model."""
+        return MeasurementNoise(np.asarray(self.std, dtype=float), self.seed)
+
+
+class PlantConfig(BaseModel):
+    """Disturbances and mismatch of the simulated plant (the controller stays nominal)."""
+
+    model_config = _STRICT
+    hydrodynamic_factor: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = Field(
+        default=1.0, description="plant added mass and damping = factor x nominal"
+    )
+    current: tuple[Component, Component] | None = Field(
+        default=None, description="earth-fixed current [V_x, V_y] (m/s), numbers or f(t)"
+    )
+    tau_ext: tuple[Component, Component, Component] | None = Field(
+        default=None, description="body-frame external force [F_u, F_v, F_r] (N, N, N m)"
+    )
+    noise: NoiseConfig | None = None
+
+    @field_validator("current", "tau_ext")
+    @classmethod
+    def _parse(cls, value: tuple[float | str, ...] | None) -> tuple[float | str, ...] | None:
+        return None if value is None else _check_components(value)
+
+    def check_signals(self, duration: float) -> None:
+        """Raise :class:`PlantSignalError` if a signal is not finite on ``[0, duration]``."""
+        grid = np.linspace(0.0, duration, 401)
+        for name in ("current", "tau_ext"):
+            comps = getattr(self, name)
+            if comps is None:
+                continue
+            value, rate = signal(comps)
+            for tk in grid:
+                if not (np.all(np.isfinite(value(tk))) and np.all(np.isfinite(rate(tk)))):
+                    raise PlantSignalError(
+                        f"plant.{name}: not finite at t = {tk:g} s; use expressions "
+                        "defined over the whole run"
+                    )
+
+    @property
+    def is_nominal(self) -> bool:
+        """Whether the plant equals the controller's model (no disturbance, no noise)."""
+        return (
+            self.hydrodynamic_factor == 1.0
+            and self.current is None
+            and self.tau_ext is None
+            and self.noise is None
+        )
+
+    def plant_params(self, params: VehicleParams) -> VehicleParams:
+        """The plant's vehicle parameters (``params`` scaled by the mismatch factor)."""
+        return params if self.hydrodynamic_factor == 1.0 else params.scaled(self.hydrodynamic_factor)
+
+    def disturbances(self) -> Disturbances:
+        """The plant's disturbance signals."""
+        current = rate = tau_ext = None
+        if self.current is not None:
+            current, rate = signal(self.current)
+        if self.tau_ext is not None:
+            tau_ext, _ = signal(self.tau_ext)
+        return Disturbances(current=current, tau_ext=tau_ext, current_rate=rate)
+
+    def build(self, params: VehicleParams) -> DynamicPlant:
+        """The simulated plant for the nominal vehicle ``params``."""
+        return DynamicPlant(self.plant_params(params), self.disturbances())
+
+    def build_noise(self) -> MeasurementNoise | None:
+        """The measurement noise, or ``None``."""
+        return None if self.noise is None else self.noise.build()
+
+
+def signal(
+    components: tuple[float | str, ...],
+) -> tuple[Callable[[float], np.ndarray], Callable[[float], np.ndarray]]:
+    """A vector signal of time and its exact time derivative from numbers/expressions.
+
+    Examples
+    --------
+    >>> f, df = signal((1.0, "2*t"))
+    >>> f(3.0).tolist(), df(3.0).tolist()
+    ([1.0, 6.0], [0.0, 2.0])
+    """
+    t = ca.SX.sym("t")
+    exprs = [ca.SX(float(c)) if not isinstance(c, str) else parse_expression(c, t)
+             for c in components]
+    vec = ca.vertcat(*exprs)
+    fun = ca.Function("signal", [t], [vec, ca.jacobian(vec, t)])
+    n = len(components)
+    if all(not isinstance(c, str) for c in components):
+        const = np.array([float(c) for c in components])
+        zero = np.zeros(n)
+        return (lambda _t: const.copy()), (lambda _t: zero.copy())
+
+    def value(time: float) -> np.ndarray:
+        return np.asarray(fun(time)[0], dtype=float).reshape(n)
+
+    def rate(time: float) -> np.ndarray:
+        return np.asarray(fun(time)[1], dtype=float).reshape(n)
+
+    return value, rate
+
+
+__all__ = ["NoiseConfig", "PlantConfig", "PlantSignalError", "signal"]
