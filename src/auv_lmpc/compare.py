@@ -179,11 +179,14 @@ def write_comparison(comparison: Comparison, out_dir: Path) -> list[Path]:
     name = comparison.scenario.name
     figures = {
         "trajectory.png": lambda p: plot_trajectory(
-            results, p, colors=colors, title=f"{name}: trajectory in the X–Y plane"),
+            results, p, colors=colors, title=f"{name}: trajectory in the X–Y plane"
+        ),
         "tracking_error.png": lambda p: plot_tracking_error(
-            results, p, colors=colors, title=f"{name}: tracking error"),
+            results, p, colors=colors, title=f"{name}: tracking error"
+        ),
         "control_input.png": lambda p: plot_control_input(
-            results, p, limits, colors=colors, title=f"{name}: control inputs"),
+            results, p, limits, colors=colors, title=f"{name}: control inputs"
+        ),
     }
     for fname, draw in figures.items():
         draw(out_dir / fname)
@@ -199,7 +202,10 @@ def write_comparison(comparison: Comparison, out_dir: Path) -> list[Path]:
             paragraphs=[
                 "Integrals over the run on the sampling grid (trapezoidal; the input held "
                 "constant over each sample). Counts are numbers of sampling steps; '—' "
-                "means not applicable (e.g. no optimiser, no contraction constraint)."
+                "means not applicable. Explicit laws have no optimiser (solve time 0). For "
+                "`nmpc` the contraction margin is still evaluated, so its 'contraction "
+                "violations' count the steps on which the unconstrained MPC did not decrease "
+                "V as fast as the auxiliary law (the LMPC enforces it)."
             ],
             table=metrics_table(rows),
         ),

@@ -59,7 +59,7 @@ class Disturbances:
 class DynamicPlant:
     """The 3-DOF vehicle driven by thrusts ``T`` (N), with optional disturbances."""
 
-    state_names = ("x", "y", "psi", "u", "v", "r")
+    state_names: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
 
     def __init__(self, params: VehicleParams, disturbances: Disturbances | None = None) -> None:
         self.params = params

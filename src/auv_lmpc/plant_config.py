@@ -121,7 +121,9 @@ class PlantConfig(BaseModel):
 
     def plant_params(self, params: VehicleParams) -> VehicleParams:
         """The plant's vehicle parameters (``params`` scaled by the mismatch factor)."""
-        return params if self.hydrodynamic_factor == 1.0 else params.scaled(self.hydrodynamic_factor)
+        return (
+            params if self.hydrodynamic_factor == 1.0 else params.scaled(self.hydrodynamic_factor)
+        )
 
     def disturbances(self) -> Disturbances:
         """The plant's disturbance signals."""
@@ -153,8 +155,9 @@ def signal(
     ([1.0, 6.0], [0.0, 2.0])
     """
     t = ca.SX.sym("t")
-    exprs = [ca.SX(float(c)) if not isinstance(c, str) else parse_expression(c, t)
-             for c in components]
+    exprs = [
+        ca.SX(float(c)) if not isinstance(c, str) else parse_expression(c, t) for c in components
+    ]
     vec = ca.vertcat(*exprs)
     fun = ca.Function("signal", [t], [vec, ca.jacobian(vec, t)])
     n = len(components)

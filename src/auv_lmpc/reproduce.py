@@ -95,8 +95,9 @@ def _figures(case: str, cr: CaseRuns, out: Path) -> dict[str, str]:
     files = list(names)
     plot_trajectory([lmpc.result], out / files[0], colors=["tab:red"], title=names[files[0]])
     plot_tracking_error([lmpc.result], out / files[1], colors=["tab:red"], title=names[files[1]])
-    plot_control_input([lmpc.result], out / files[2], lmpc.limits, colors=["tab:red"],
-                       title=names[files[2]])
+    plot_control_input(
+        [lmpc.result], out / files[2], lmpc.limits, colors=["tab:red"], title=names[files[2]]
+    )
     plot_trajectory(results, out / files[3], colors=colors, title=names[files[3]])
     plot_tracking_error(results, out / files[4], colors=colors, title=names[files[4]])
     plot_control_input(results, out / files[5], lmpc.limits, colors=colors, title=names[files[5]])
@@ -116,6 +117,13 @@ def _case_sections(case: str, cr: CaseRuns, figs: dict[str, str]) -> list[Sectio
     files = list(figs)
     conv = m["convergence_time_s"]
     conv_text = "never converges within 5 cm" if conv is None else f"{conv:.1f} s"
+    late = m["max_position_error_after_5s"]
+    tracks = conv is not None and late is not None and late < 0.05
+    verdict = (
+        "Agrees with the seed's claim."
+        if tracks
+        else "Does NOT agree with the seed's claim: the error does not stay below 5 cm."
+    )
     traj = (
         f"Seed: black reference, red AUV under the LMPC; the text claims the AUV tracks the "
         f"time-varying reference. Here: the red path starts at the initial state, joins the "
@@ -123,14 +131,14 @@ def _case_sections(case: str, cr: CaseRuns, figs: dict[str, str]) -> list[Sectio
         f"position IAE {m['iae_position']:.3f} m·s against the independent "
         f"{ref['lmpc_iae']:.2f} m·s ({_pct(m['iae_position'], ref['lmpc_iae'])}), "
         f"largest error after 5 s {format_value(m['max_position_error_after_5s'], 1e3)} mm. "
-        "Agrees with the seed's claim."
+        + verdict
     )
     err = (
         f"Seed: errors in x, y, psi converging to zero. Here: x and y errors decay from the "
         f"initial offset to below 5 cm at {conv_text} and stay there (final position error "
         f"{format_value(m['final_position_error'], 1e3)} mm, heading RMSE "
         f"{m['rmse_heading']:.3g} rad, final heading error "
-        f"{format_value(m['final_heading_error'], 1e3)} mrad). Agrees with the seed's claim."
+        f"{format_value(m['final_heading_error'], 1e3)} mrad). " + verdict
     )
     inp = (
         f"Seed: the control input under input constraints (values not given in the text). "
@@ -152,16 +160,39 @@ def _case_sections(case: str, cr: CaseRuns, figs: dict[str, str]) -> list[Sectio
         f"backstepping law is a factor {tuned['iae_position'] / m['iae_position']:.1f}."
     )
     return [
-        Section(f"{case}: Fig. {a} — trajectory", paragraphs=[traj], figures=[(files[0], figs[files[0]])]),
-        Section(f"{case}: Fig. {b} — tracking error", paragraphs=[err], figures=[(files[1], figs[files[1]])]),
-        Section(f"{case}: Fig. {c} — control input", paragraphs=[inp], figures=[(files[2], figs[files[2]])]),
+        Section(
+            f"{case}: Fig. {a} — trajectory",
+            paragraphs=[traj],
+            figures=[(files[0], figs[files[0]])],
+        ),
+        Section(
+            f"{case}: Fig. {b} — tracking error",
+            paragraphs=[err],
+            figures=[(files[1], figs[files[1]])],
+        ),
+        Section(
+            f"{case}: Fig. {c} — control input",
+            paragraphs=[inp],
+            figures=[(files[2], figs[files[2]])],
+        ),
         Section(
             f"{case}: comparison with backstepping",
             paragraphs=[cmp_text],
             figures=[(f, figs[f]) for f in files[3:]],
-            table=metrics_table([{**r.metrics, "controller": LABELS[k]} for k, r in cr.runs.items()]),
+            table=metrics_table(
+                [{**r.metrics, "controller": LABELS[k]} for k, r in cr.runs.items()]
+            ),
         ),
     ]
+
+
+def _bind_case(
+    on_run: Callable[[str, str], Callable[[int, int], None] | None], case: str
+) -> Callable[[str], Callable[[int, int], None] | None]:
+    def bound(key: str) -> Callable[[int, int], None] | None:
+        return on_run(case, key)
+
+    return bound
 
 
 def reproduce(
@@ -178,7 +209,7 @@ def reproduce(
     csv_rows: list[dict[str, object]] = []
     for case in cases:
         scenario = load_scenario(case)
-        cr = case_runs(scenario, None if on_run is None else (lambda k, c=case: on_run(c, k)))
+        cr = case_runs(scenario, None if on_run is None else _bind_case(on_run, case))
         for key, run in cr.runs.items():
             written += write_run(run, out_dir / case / key)
             csv_rows.append({"case": case, **run.metrics})
@@ -188,13 +219,30 @@ def reproduce(
         ref = REFERENCE_NUMBERS[case]
         m, h = cr.runs["lmpc"].metrics, cr.runs["backstepping-h"].metrics
         summary += [
-            [case, "LMPC position IAE (m·s)", f"{ref['lmpc_iae']:.2f}", format_value(m["iae_position"])],
-            [case, "LMPC 5 cm convergence (s)", f"{ref['lmpc_conv']:.1f}",
-             format_value(m["convergence_time_s"])],
-            [case, "backstepping h alone, IAE (m·s)", f"{ref['bs_iae']:.1f}",
-             format_value(h["iae_position"])],
+            [
+                case,
+                "LMPC position IAE (m·s)",
+                f"{ref['lmpc_iae']:.2f}",
+                format_value(m["iae_position"]),
+            ],
+            [
+                case,
+                "LMPC 5 cm convergence (s)",
+                f"{ref['lmpc_conv']:.1f}",
+                format_value(m["convergence_time_s"]),
+            ],
+            [
+                case,
+                "backstepping h alone, IAE (m·s)",
+                f"{ref['bs_iae']:.1f}",
+                format_value(h["iae_position"]),
+            ],
         ]
-    columns = ["case", "controller", *sorted({k for r in csv_rows for k in r} - {"case", "controller"})]
+    columns = [
+        "case",
+        "controller",
+        *sorted({k for r in csv_rows for k in r} - {"case", "controller"}),
+    ]
     with (out_dir / "reproduction.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(columns)
@@ -216,9 +264,7 @@ def reproduce(
         ],
         table=Table(("case", "quantity", "independent reference", "this run"), summary),
     )
-    written += write_reports(
-        out_dir, "Reproduction of the seed's Figs. 2–7", [intro, *sections]
-    )
+    written += write_reports(out_dir, "Reproduction of the seed's Figs. 2–7", [intro, *sections])
     return written
 
 

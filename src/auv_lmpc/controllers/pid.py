@@ -29,7 +29,7 @@ the 200 N rate limit degrades sharply (IAE 11.7 m s on Case 1).
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, field_validator
 
 from auv_lmpc.backstepping import wrap_angle
 from auv_lmpc.controllers.base import ControlStep, StepStatus
