@@ -84,7 +84,10 @@ def test_metrics_recompute_from_csv(case1_dir):
     limits = sc.controller.limits(sc.vehicle_params)
     again = compute_metrics(arrays_from_csv(cols, ["T1", "T2", "T3", "T4"]), limits)
     for key, value in again.items():
-        assert metrics[key] == pytest.approx(value, rel=1e-12, abs=0), key
+        if value is None:
+            assert metrics[key] is None, key
+        else:
+            assert metrics[key] == pytest.approx(value, rel=1e-12, abs=0), key
     for key in (
         "iae_position",
         "rmse_position",
