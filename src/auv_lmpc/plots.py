@@ -18,6 +18,8 @@ import numpy as np  # noqa: E402
 from auv_lmpc.limits import InputLimits  # noqa: E402
 from auv_lmpc.simulation import SimulationResult  # noqa: E402
 
+TRANSIENT_S = 4.0
+"""Length (s) of the initial transient shown in the trajectory figure's inset."""
 PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
 INPUT_UNITS = {"T": "N"}
 
@@ -35,8 +37,14 @@ def plot_trajectory(
 ) -> None:
     """The path in the x–y plane (seed Figs. 2 and 5)."""
     cols = _colors(len(results), colors)
-    fig, ax = plt.subplots(figsize=(6.4, 5.0))
     ref = results[0].reference
+    zoom = _transient_box(results, ref)
+    if zoom is None:
+        fig, ax = plt.subplots(figsize=(6.4, 5.0))
+    else:
+        fig, (ax, zax) = plt.subplots(
+            1, 2, figsize=(10.5, 4.6), gridspec_kw={"width_ratios": [2.2, 1.0]}
+        )
     t_fine = np.linspace(results[0].t[0], results[0].t[-1], 2000)
     ax.plot(
         np.interp(t_fine, ref.t, ref.eta_d[:, 0]),
@@ -45,18 +53,53 @@ def plot_trajectory(
         lw=1.6,
         label="reference",
     )
-    for res, col in zip(results, cols, strict=True):
-        ax.plot(res.states[:, 0], res.states[:, 1], color=col, lw=1.3, label=res.controller)
+    for i, (res, col) in enumerate(zip(results, cols, strict=True)):
+        # The first result (the LMPC in comparisons) is drawn on top.
+        z = 2 + len(results) - i
+        ax.plot(
+            res.states[:, 0], res.states[:, 1], color=col, lw=1.3, label=res.controller, zorder=z
+        )
         ax.plot(res.states[0, 0], res.states[0, 1], "o", color=col, ms=5)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_aspect("equal", adjustable="datalim")
+    span = np.ptp(np.vstack([r.states[:, :2] for r in results]), axis=0)
+    if span.max() <= 4.0 * max(span.min(), 1e-9):
+        ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best")
+    if zoom is not None:
+        _plot_transient(zax, results, cols, ref, zoom)
     ax.set_title(title or "AUV trajectory in the X–Y plane")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def _transient_box(results, ref, t_end: float = TRANSIENT_S):  # type: ignore[no-untyped-def]
+    """The x–y box of the first ``t_end`` seconds, if it is small in the whole path."""
+    pts = np.vstack([r.states[r.t <= t_end, :2] for r in results] + [ref.eta_d[ref.t <= t_end, :2]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    full = np.ptp(np.vstack([r.states[:, :2] for r in results]), axis=0)
+    if np.all(hi - lo > 0.35 * full):
+        return None
+    pad = 0.08 * (hi - lo).max() + 1e-3
+    return lo - pad, hi + pad
+
+
+def _plot_transient(ax, results, cols, ref, box, t_end: float = TRANSIENT_S) -> None:  # type: ignore[no-untyped-def]
+    """Zoom on the first ``t_end`` seconds (the transient)."""
+    mask = ref.t <= t_end + 1.0
+    ax.plot(ref.eta_d[mask, 0], ref.eta_d[mask, 1], color="black", lw=1.6)
+    for i, (res, col) in enumerate(zip(results, cols, strict=True)):
+        m = res.t <= t_end + 1.0
+        ax.plot(res.states[m, 0], res.states[m, 1], color=col, lw=1.3, zorder=2 + len(results) - i)
+        ax.plot(res.states[0, 0], res.states[0, 1], "o", color=col, ms=5)
+    (x0, y0), (x1, y1) = box
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_title(f"first {t_end:g} s")
+    ax.set_xlabel("x (m)")
+    ax.grid(True, alpha=0.3)
 
 
 def plot_tracking_error(
