@@ -14,8 +14,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 
 from auv_lmpc.limits import InputLimits  # noqa: E402
+from auv_lmpc.reference import ReferenceSample  # noqa: E402
 from auv_lmpc.simulation import SimulationResult  # noqa: E402
 
 TRANSIENT_S = 4.0
@@ -75,7 +77,9 @@ def plot_trajectory(
     plt.close(fig)
 
 
-def _transient_box(results, ref, t_end: float = TRANSIENT_S):  # type: ignore[no-untyped-def]
+def _transient_box(
+    results: Sequence[SimulationResult], ref: ReferenceSample, t_end: float = TRANSIENT_S
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The x–y box of the first ``t_end`` seconds, if it is small in the whole path."""
     pts = np.vstack([r.states[r.t <= t_end, :2] for r in results] + [ref.eta_d[ref.t <= t_end, :2]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -86,7 +90,14 @@ def _transient_box(results, ref, t_end: float = TRANSIENT_S):  # type: ignore[no
     return lo - pad, hi + pad
 
 
-def _plot_transient(ax, results, cols, ref, box, t_end: float = TRANSIENT_S) -> None:  # type: ignore[no-untyped-def]
+def _plot_transient(
+    ax: Axes,
+    results: Sequence[SimulationResult],
+    cols: Sequence[str],
+    ref: ReferenceSample,
+    box: tuple[np.ndarray, np.ndarray],
+    t_end: float = TRANSIENT_S,
+) -> None:
     """Zoom on the first ``t_end`` seconds (the transient)."""
     mask = ref.t <= t_end + 1.0
     ax.plot(ref.eta_d[mask, 0], ref.eta_d[mask, 1], color="black", lw=1.6)
