@@ -30,7 +30,13 @@ from auv_lmpc.expressions import ExpressionError
 from auv_lmpc.plant_config import PlantSignalError
 from auv_lmpc.reference import ReferenceCurveError
 from auv_lmpc.runner import RunOutput, run_scenario, write_run
-from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
+from auv_lmpc.scenario import (
+    Scenario,
+    ScenarioError,
+    builtin_scenarios,
+    controller_config_classes,
+    load_scenario,
+)
 
 app = typer.Typer(
     add_completion=False,
@@ -78,16 +84,7 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
 
 
 def _controller_kinds() -> list[str]:
-    from typing import get_args
-
-    from auv_lmpc.scenario import ControllerConfig
-
-    kinds: list[str] = []
-    inner = get_args(ControllerConfig)[0]
-    members = get_args(inner) or (inner,)
-    for member in members:
-        kinds += list(get_args(member.model_fields["kind"].annotation))
-    return kinds
+    return list(controller_config_classes())
 
 
 @contextmanager

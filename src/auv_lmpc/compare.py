@@ -23,15 +23,13 @@ import csv
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, get_args
-
-from pydantic import BaseModel
+from typing import Any
 
 from auv_lmpc.plots import plot_control_input, plot_tracking_error, plot_trajectory
 from auv_lmpc.report import Section, metrics_table, write_reports
 from auv_lmpc.results import format_cell
 from auv_lmpc.runner import RunOutput, run_scenario, write_run
-from auv_lmpc.scenario import ControllerConfig, Scenario
+from auv_lmpc.scenario import Scenario, controller_config_classes
 
 DEFAULT_CONTROLLERS = ("lmpc", "nmpc", "backstepping", "pid")
 CONTROLLER_COLORS = {
@@ -49,17 +47,6 @@ SHARED_SETTINGS = ("sampling_period", "thrust_max", "thrust_rate_max")
 
 class ComparisonError(ValueError):
     """The list of controllers to compare is invalid (the message says why)."""
-
-
-def controller_config_classes() -> dict[str, type[BaseModel]]:
-    """The registry of controller ``kind`` -> scenario config class."""
-    union = get_args(ControllerConfig)[0]
-    members = get_args(union) or (union,)
-    out: dict[str, type[BaseModel]] = {}
-    for member in members:
-        for kind in get_args(member.model_fields["kind"].annotation):
-            out[str(kind)] = member
-    return out
 
 
 def parse_controllers(text: str) -> tuple[str, ...]:

@@ -17,7 +17,7 @@ import tomllib
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import casadi as ca
 import numpy as np
@@ -297,6 +297,17 @@ class Scenario(BaseModel):
         if self.controller.thrust_max is None:
             data["controller"]["thrust_max"] = self.vehicle_params.thrust_max
         return tomli_w.dumps(_drop_none(data))
+
+
+def controller_config_classes() -> dict[str, type[BaseModel]]:
+    """The registry of controller ``kind`` -> scenario config class."""
+    union = get_args(ControllerConfig)[0]
+    members = get_args(union) or (union,)
+    out: dict[str, type[BaseModel]] = {}
+    for member in members:
+        for kind in get_args(member.model_fields["kind"].annotation):
+            out[str(kind)] = member
+    return out
 
 
 def _drop_none(data: Any) -> Any:
