@@ -140,22 +140,19 @@ class LMPCConfig(BaseModel):
 
     def limits(self, params: VehicleParams) -> InputLimits:
         """Thrust magnitude and per-step limits."""
-        t_max = self.thrust_max if self.thrust_max is not None else params.thrust_max
-        if t_max > params.thrust_max:
-            raise ScenarioError(
-                f"controller.thrust_max ({t_max:g} N) exceeds the thruster limit of vehicle "
-                f"{params.name!r} ({params.thrust_max:g} N); lower it or edit the vehicle file"
-            )
-        n = params.n_thrusters
-        return InputLimits(
-            np.full(n, t_max), np.full(n, self.thrust_rate_max * self.sampling_period)
-        )
+        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
 
 
 def _thrust_limits(
     params: VehicleParams, thrust_max: float | None, rate_max: float, sampling_period: float
 ) -> InputLimits:
+    """Thrust limits of a thrust-commanding controller, checked against the vehicle's."""
     t_max = thrust_max if thrust_max is not None else params.thrust_max
+    if t_max > params.thrust_max:
+        raise ScenarioError(
+            f"controller.thrust_max ({t_max:g} N) exceeds the thruster limit of vehicle "
+            f"{params.name!r} ({params.thrust_max:g} N); lower it or edit the vehicle file"
+        )
     n = params.n_thrusters
     return InputLimits(np.full(n, t_max), np.full(n, rate_max * sampling_period))
 
