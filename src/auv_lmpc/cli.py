@@ -90,7 +90,8 @@ def load_or_exit(source: str) -> Scenario:
     with user_errors(source):
         scenario = load_scenario(source)
         scenario.build_reference()
-        _ = scenario.vehicle_params
+        if not scenario.is_kinematic:
+            _ = scenario.vehicle_params
         return scenario
     raise AssertionError("unreachable")  # pragma: no cover
 

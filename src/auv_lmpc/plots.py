@@ -19,7 +19,7 @@ from auv_lmpc.limits import InputLimits  # noqa: E402
 from auv_lmpc.simulation import SimulationResult  # noqa: E402
 
 PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
-INPUT_UNITS = {"T": "N"}
+INPUT_UNITS = {"T": "N", "u": "m/s", "r": "rad/s"}
 
 
 def _colors(n: int, colors: Sequence[str] | None) -> list[str]:

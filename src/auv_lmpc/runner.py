@@ -38,12 +38,16 @@ def run_scenario(
         plant,
         controller,
         reference,
-        state0=scenario.initial_state.state,
+        state0=scenario.initial_state.state[: len(plant.state_names)],
         duration=scenario.duration,
         command0=command0,
         on_step=on_step,
     )
     metrics = result_metrics(result, controller.limits, command0)
+    # Optional hook: controllers may report run-level counts (e.g. clipping of an inner loop).
+    summary = getattr(controller, "run_summary", None)
+    if callable(summary):
+        metrics.update(summary())
     metrics["scenario"] = scenario.name
     return RunOutput(scenario, result, metrics, controller.limits)
 

@@ -26,9 +26,13 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
 from auv_lmpc.controllers.base import Controller
+from auv_lmpc.controllers.cascade import CascadeController, VelocityController, VelocityGains
+from auv_lmpc.controllers.kinematic_lmpc import KinematicLMPC
 from auv_lmpc.controllers.lmpc import DynamicLMPC
 from auv_lmpc.controllers.ocp import OCPWeights
 from auv_lmpc.expressions import parse_expression
+from auv_lmpc.kinematic import KinematicGains, KinematicLaw
+from auv_lmpc.kinematic_plant import KINEMATIC_VEHICLE, KinematicPlant
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.plant import DynamicPlant, Plant
 from auv_lmpc.reference import Reference
@@ -72,7 +76,8 @@ class InitialState(BaseModel):
 
 
 class VehicleConfig(BaseModel):
-    """Which vehicle: a built-in name or the path of a vehicle TOML file."""
+    """Which vehicle: a built-in name, the path of a vehicle TOML file, or ``"kinematic"``
+    (the unicycle of seed eqs. 10–14, :mod:`auv_lmpc.kinematic_plant`)."""
 
     model_config = _STRICT
     model: str = "falcon"
@@ -142,7 +147,93 @@ class LMPCConfig(BaseModel):
         return InputLimits(np.full(n, t_max), np.full(n, self.thrust_rate_max * self.sampling_period))
 
 
-ControllerConfig = Annotated[LMPCConfig, Field(discriminator="kind")]
+class InnerLoopConfig(BaseModel):
+    """The inner velocity loop of the cascade (used when the vehicle is dynamic)."""
+
+    model_config = _STRICT
+    inner_steps: int = Field(
+        default=1, ge=1, le=100,
+        description="inner samples per outer sample (default 1: the LMPC's rate)",
+    )
+    gains: VelocityGains = VelocityGains()
+    thrust_max: PositiveFloat | None = Field(
+        default=None, description="N per thruster; default: the vehicle file's limit"
+    )
+    thrust_rate_max: PositiveFloat = Field(
+        default=1000.0, description="N/s per thruster; per inner step: rate * inner period"
+    )
+
+
+class KinematicLMPCConfig(BaseModel):
+    """The seed's kinematic LMPC (eqs. 10–14), ``kind = "lmpc-kinematic"``.
+
+    On ``[vehicle] model = "kinematic"`` it commands the unicycle directly; on a dynamic
+    vehicle (``"falcon"``) it is the outer loop of a cascade over the velocity loop
+    ``[controller.inner]``.
+    """
+
+    model_config = _STRICT
+    kind: Literal["lmpc-kinematic"] = "lmpc-kinematic"
+    sampling_period: PositiveFloat = 0.2
+    horizon: int = Field(default=7, ge=1, le=500)
+    Q: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = Field(
+        default=(100.0, 100.0, 10.0), description="weights on x_e (m), y_e (m), th_e (rad)"
+    )
+    R: tuple[NonNegativeFloat, NonNegativeFloat] = Field(
+        default=(1.0, 1.0), description="weights on u_e1 (m/s), u_e2 (rad/s)"
+    )
+    P: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = (100.0, 100.0, 10.0)
+    speed_max: PositiveFloat = Field(default=1.5, description="|v| limit, m/s")
+    yaw_rate_max: PositiveFloat = Field(default=2.0, description="|w| limit, rad/s")
+    acceleration_max: PositiveFloat = Field(
+        default=1.0, description="|dv/dt| limit, m/s^2; per step: value * sampling_period"
+    )
+    yaw_acceleration_max: PositiveFloat = Field(
+        default=2.5, description="|dw/dt| limit, rad/s^2; per step: value * sampling_period"
+    )
+    rk4_substeps: int = Field(default=1, ge=1, le=50)
+    gains: KinematicGains = KinematicGains()
+    ipopt: IpoptConfig = IpoptConfig()
+    inner: InnerLoopConfig = InnerLoopConfig()
+
+    def command_limits(self) -> InputLimits:
+        """Limits of the command ``[v, w]``: magnitude and per-step change."""
+        return InputLimits(
+            np.array([self.speed_max, self.yaw_rate_max]),
+            np.array([self.acceleration_max, self.yaw_acceleration_max]) * self.sampling_period,
+        )
+
+    def thrust_limits(self, params: VehicleParams) -> InputLimits:
+        """Thrust limits of the cascade, per inner step."""
+        inner = self.inner
+        t_max = inner.thrust_max if inner.thrust_max is not None else params.thrust_max
+        period = self.sampling_period / inner.inner_steps
+        n = params.n_thrusters
+        return InputLimits(np.full(n, t_max), np.full(n, inner.thrust_rate_max * period))
+
+    def build(self, params: VehicleParams | None, reference: Reference) -> Controller:
+        """The kinematic LMPC (``params is None``: kinematic vehicle) or the cascade."""
+        outer = KinematicLMPC(
+            reference,
+            KinematicLaw(self.gains),
+            sampling_period=self.sampling_period,
+            horizon=self.horizon,
+            weights=OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P)),
+            limits=self.command_limits(),
+            rk4_substeps=self.rk4_substeps,
+            solver_options={"ipopt.max_iter": self.ipopt.max_iter, "ipopt.tol": self.ipopt.tol},
+            name=self.kind,
+        )
+        if params is None:
+            return outer
+        period = self.sampling_period / self.inner.inner_steps
+        inner = VelocityController(params, self.inner.gains, self.thrust_limits(params), period)
+        return CascadeController(
+            outer, inner, inner_steps=self.inner.inner_steps, name=f"{self.kind} (cascade)"
+        )
+
+
+ControllerConfig = Annotated[LMPCConfig | KinematicLMPCConfig, Field(discriminator="kind")]
 
 
 class Scenario(BaseModel):
@@ -164,13 +255,30 @@ class Scenario(BaseModel):
             raise ValueError("duration must be at least one sampling period")
         if self.duration / self.controller.sampling_period > 1_000_000:
             raise ValueError("duration / sampling_period exceeds 1e6 steps")
+        if self.is_kinematic and not isinstance(self.controller, KinematicLMPCConfig):
+            raise ValueError(
+                f"vehicle.model = {KINEMATIC_VEHICLE!r} has no thrusters: it needs"
+                " controller.kind = 'lmpc-kinematic'"
+            )
+        if self.is_kinematic and any(v != 0.0 for v in self.initial_state.nu):
+            raise ValueError(
+                "initial_state.nu: the kinematic vehicle's velocity is its command (zero before"
+                " t = 0); leave nu out"
+            )
         return self
+
+    @property
+    def is_kinematic(self) -> bool:
+        """Whether the vehicle is the kinematic unicycle (no dynamic parameters)."""
+        return self.vehicle.model == KINEMATIC_VEHICLE
 
     # ------------------------------------------------------------------ building
     @cached_property
     def vehicle_params(self) -> VehicleParams:
-        """The vehicle's parameters."""
+        """The vehicle's parameters (a dynamic vehicle only)."""
         model = self.vehicle.model
+        if model == KINEMATIC_VEHICLE:
+            raise ScenarioError("vehicle.model: the kinematic vehicle has no dynamic parameters")
         if model not in BUILTIN_VEHICLES and self.base_dir is not None:
             path = Path(model)
             if not path.is_absolute():
@@ -187,20 +295,31 @@ class Scenario(BaseModel):
     def build_controller(self, reference: Reference | None = None) -> Controller:
         """The controller described by ``[controller]``."""
         ref = reference if reference is not None else self.build_reference()
+        if isinstance(self.controller, KinematicLMPCConfig):
+            params = None if self.is_kinematic else self.vehicle_params
+            return self.controller.build(params, ref)
         return self.controller.build(self.vehicle_params, ref)
 
     def build_plant(self) -> Plant:
         """The simulated vehicle."""
+        if self.is_kinematic:
+            return KinematicPlant()
         return DynamicPlant(self.vehicle_params)
 
     def resolved_toml(self) -> str:
         """The fully resolved scenario as TOML (defaults filled in)."""
         data = self.model_dump(mode="json", exclude_none=True)
         vehicle_model = self.vehicle.model
-        if vehicle_model not in BUILTIN_VEHICLES and self.base_dir is not None:
+        builtin = (*BUILTIN_VEHICLES, KINEMATIC_VEHICLE)
+        if vehicle_model not in builtin and self.base_dir is not None:
             data["vehicle"]["model"] = str((self.base_dir / vehicle_model).resolve())
-        if self.controller.thrust_max is None:
+        if isinstance(self.controller, LMPCConfig) and self.controller.thrust_max is None:
             data["controller"]["thrust_max"] = self.vehicle_params.thrust_max
+        if isinstance(self.controller, KinematicLMPCConfig):
+            if self.is_kinematic:
+                data["controller"].pop("inner", None)
+            elif self.controller.inner.thrust_max is None:
+                data["controller"]["inner"]["thrust_max"] = self.vehicle_params.thrust_max
         return tomli_w.dumps(_drop_none(data))
 
 
@@ -264,6 +383,8 @@ def step_count(scenario: Scenario) -> int:
 
 
 __all__ = [
+    "InnerLoopConfig",
+    "KinematicLMPCConfig",
     "LMPCConfig",
     "Scenario",
     "ScenarioError",

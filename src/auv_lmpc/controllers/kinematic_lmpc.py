@@ -1,0 +1,384 @@
+"""The seed's kinematic LMPC (eqs. 10–14): surge-speed and yaw-rate commands of a unicycle.
+
+At each sampling instant ``t_k`` with measured pose ``eta_k`` and previous command
+``[v, w]_{k-1}``:
+
+1. compute the error ``x_e`` (:func:`auv_lmpc.kinematic.tracking_error`) and the bounded
+   law's candidate command ``[v_h, w_h] = [v_d cos th_e - h1, w_d - h2]`` (eq. 13);
+2. clip it to the magnitude box intersected with the rate box around the previous
+   command (the admissible candidate);
+3. solve the OCP below with the contraction constraint (eq. 12)
+   ``V_dot(x_e, u_e(0)) <= V_dot(x_e, u_e,h)``, which is ONE linear inequality
+   ``c^T [v, w]_0 <= c^T [v_h, w_h]`` because ``V_dot`` is affine in the command
+   (``c = dV_dot/d[v, w]``, normalised): the admissible candidate is always feasible;
+4. check the answer and apply its first move, or apply the candidate and record a
+   fallback.
+
+The OCP (built once; only its parameters change) is a multiple-shooting transcription of
+eq. 11 on the unicycle ``eta_dot = [v cos psi, v sin psi, w]`` (RK4), decision vector
+``w = [X_0, U_0, ..., U_{N-1}, X_N]`` with ``X_i`` the predicted pose and
+``U_i = [v_i, w_i]`` held over a sample, cost
+``sum_i ||x_e,i||_Q^2 + ||u_e,i||_R^2 + ||x_e,N||_P^2`` with ``x_e,i`` and ``u_e,i`` the
+error and error input at node ``i``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from auv_lmpc.controllers.base import ControlStep, StepStatus
+from auv_lmpc.controllers.lmpc import DEFAULT_IPOPT_OPTIONS
+from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.integrators import rk4_step
+from auv_lmpc.kinematic import KinematicLaw, tracking_error
+from auv_lmpc.limits import InputLimits
+from auv_lmpc.reference import Reference, ReferenceSample
+
+NX = 3
+NU = 2
+CONTRACTION_TOL = 1e-6
+"""Tolerance on the normalised contraction row ``c^T U_0 <= d`` (m/s-like units)."""
+LIMIT_TOL = 1e-6
+"""Tolerance on the command limits when checking an answer (then projected exactly)."""
+
+
+def unicycle(eta: Any, command: Any) -> Any:
+    """``eta_dot = [v cos psi, v sin psi, w]`` for CasADi symbols."""
+    return ca.vertcat(command[0] * ca.cos(eta[2]), command[0] * ca.sin(eta[2]), command[1])
+
+
+class KinematicOCP:
+    """Multiple-shooting transcription of the kinematic tracking problem (eq. 11).
+
+    Parameters ``p = [eta_0, U_prev, eta_d(0..N), v_d(0..N-1), w_d(0..N-1), c, d]``.
+
+    Parameters
+    ----------
+    horizon
+        ``N`` (steps).
+    sampling_period
+        ``delta`` (s).
+    weights
+        ``Q`` (3, on ``x_e``), ``R`` (2, on ``u_e``), ``P`` (3, terminal on ``x_e``).
+    limits
+        Magnitude and per-step limits of ``[v, w]``.
+    contraction
+        Include the contraction row.
+    rk4_substeps
+        RK4 steps per sample.
+    """
+
+    def __init__(
+        self,
+        *,
+        horizon: int,
+        sampling_period: float,
+        weights: OCPWeights,
+        limits: InputLimits,
+        contraction: bool = True,
+        rk4_substeps: int = 1,
+    ) -> None:
+        self.N = N = int(horizon)
+        self.delta = float(sampling_period)
+        self.contraction = contraction
+        eta = ca.SX.sym("eta", NX)
+        U = ca.SX.sym("U", NU)
+        eta_next = rk4_step(unicycle, eta, U, self.delta, rk4_substeps)
+        self.F = ca.Function("F_unicycle", [eta, U], [eta_next])
+
+        p_x0 = ca.SX.sym("eta0", NX)
+        p_prev = ca.SX.sym("U_prev", NU)
+        p_ref = ca.SX.sym("eta_d", NX, N + 1)
+        p_vd = ca.SX.sym("v_d", N)
+        p_wd = ca.SX.sym("w_d", N)
+        p_c = ca.SX.sym("c", NU)
+        p_d = ca.SX.sym("d", 1)
+        self.p = ca.vertcat(p_x0, p_prev, ca.vec(p_ref), p_vd, p_wd, p_c, p_d)
+
+        Q, R, P = (np.asarray(v, dtype=float) for v in (weights.Q, weights.R, weights.P))
+        Xs = [ca.SX.sym(f"X{i}", NX) for i in range(N + 1)]
+        Us = [ca.SX.sym(f"U{i}", NU) for i in range(N)]
+        w: list[ca.SX] = []
+        g: list[ca.SX] = []
+        lbg: list[np.ndarray] = []
+        ubg: list[np.ndarray] = []
+        J: Any = 0
+        self._x_index: list[np.ndarray] = []
+        self._u_index: list[np.ndarray] = []
+        offset = 0
+        for i in range(N):
+            w += [Xs[i], Us[i]]
+            self._x_index.append(np.arange(offset, offset + NX))
+            self._u_index.append(np.arange(offset + NX, offset + NX + NU))
+            offset += NX + NU
+            if i == 0:
+                g.append(Xs[0] - p_x0)
+                lbg.append(np.zeros(NX))
+                ubg.append(np.zeros(NX))
+            prev = p_prev if i == 0 else Us[i - 1]
+            g.append(Us[i] - prev)
+            lbg.append(-limits.step)
+            ubg.append(limits.step)
+            if i == 0 and contraction:
+                g.append(ca.dot(p_c, Us[0]) - p_d)
+                lbg.append(np.array([-np.inf]))
+                ubg.append(np.array([0.0]))
+            g.append(self.F(Xs[i], Us[i]) - Xs[i + 1])
+            lbg.append(np.zeros(NX))
+            ubg.append(np.zeros(NX))
+            x_e = self._error(Xs[i], p_ref[:, i])
+            u_e = ca.vertcat(p_vd[i] * ca.cos(x_e[2]) - Us[i][0], p_wd[i] - Us[i][1])
+            J += ca.sum1(ca.DM(Q) * x_e**2) + ca.sum1(ca.DM(R) * u_e**2)
+        w.append(Xs[N])
+        self._x_index.append(np.arange(offset, offset + NX))
+        J += ca.sum1(ca.DM(P) * self._error(Xs[N], p_ref[:, N]) ** 2)
+
+        self.w = ca.vertcat(*w)
+        self.J = J
+        self.g = ca.vertcat(*g)
+        self.lbg = np.concatenate(lbg)
+        self.ubg = np.concatenate(ubg)
+        self.n_w = int(self.w.numel())
+        self.lbx = np.full(self.n_w, -np.inf)
+        self.ubx = np.full(self.n_w, np.inf)
+        for idx in self._u_index:
+            self.lbx[idx] = -limits.magnitude
+            self.ubx[idx] = limits.magnitude
+
+    @staticmethod
+    def _error(eta: Any, eta_d: Any) -> Any:
+        d = eta_d - eta
+        c, s = ca.cos(eta[2]), ca.sin(eta[2])
+        return ca.vertcat(c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+
+    def nlp(self) -> dict[str, Any]:
+        """The NLP as a dict for :func:`casadi.nlpsol`."""
+        return {"x": self.w, "p": self.p, "f": self.J, "g": self.g}
+
+    def parameters(
+        self,
+        eta0: np.ndarray,
+        U_prev: np.ndarray,
+        eta_d: np.ndarray,
+        v_d: np.ndarray,
+        w_d: np.ndarray,
+        c: np.ndarray,
+        d: float,
+    ) -> np.ndarray:
+        """Stack the parameter vector (``eta_d`` has shape ``(N + 1, 3)``)."""
+        N = self.N
+        return np.concatenate(
+            [
+                np.asarray(eta0, float),
+                np.asarray(U_prev, float),
+                np.asarray(eta_d, float).reshape(-1),
+                np.asarray(v_d, float)[:N],
+                np.asarray(w_d, float)[:N],
+                np.asarray(c, float),
+                [float(d)],
+            ]
+        )
+
+    def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Decision vector from poses ``(N + 1, 3)`` and commands ``(N, 2)``."""
+        w = np.empty(self.n_w)
+        for i, idx in enumerate(self._x_index):
+            w[idx] = X[i]
+        for i, idx in enumerate(self._u_index):
+            w[idx] = U[i]
+        return w
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Poses ``(N + 1, 3)`` and commands ``(N, 2)`` from a decision vector."""
+        w = np.asarray(w, dtype=float).reshape(-1)
+        return (
+            np.stack([w[idx] for idx in self._x_index]),
+            np.stack([w[idx] for idx in self._u_index]),
+        )
+
+    def step_pose(self, eta: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """One predictor step."""
+        return np.asarray(self.F(eta, U)).reshape(-1)
+
+
+class KinematicLMPC:
+    """Lyapunov-based MPC on the unicycle error model (seed eqs. 10–14).
+
+    Parameters
+    ----------
+    reference
+        The reference trajectory (its ``u_d``, ``r_d`` are ``v_d``, ``w_d``).
+    law
+        The bounded auxiliary law (13).
+    sampling_period, horizon
+        ``delta`` (s) and ``N``.
+    weights
+        ``Q`` (3), ``R`` (2), ``P`` (3) of eq. 11.
+    limits
+        Limits of the command ``[v, w]``: magnitude (m/s, rad/s) and per-step change.
+    contraction
+        Impose the contraction constraint (``False`` gives a plain kinematic NMPC).
+    solver_options
+        Extra CasADi/IPOPT options.
+    name
+        Label used in results.
+
+    Examples
+    --------
+    >>> from auv_lmpc.scenario import load_scenario
+    >>> load_scenario("case1-kinematic").build_controller().name
+    'lmpc-kinematic'
+    """
+
+    def __init__(
+        self,
+        reference: Reference,
+        law: KinematicLaw,
+        *,
+        sampling_period: float,
+        horizon: int,
+        weights: OCPWeights,
+        limits: InputLimits,
+        contraction: bool = True,
+        rk4_substeps: int = 1,
+        solver_options: dict[str, Any] | None = None,
+        name: str = "lmpc-kinematic",
+    ) -> None:
+        if limits.size != NU:
+            raise ValueError(f"the kinematic LMPC needs limits on 2 commands, got {limits.size}")
+        self.name = name
+        self.reference = reference
+        self.law = law
+        self.sampling_period = float(sampling_period)
+        self.limits = limits
+        self.contraction = contraction
+        self.ocp = KinematicOCP(
+            horizon=horizon,
+            sampling_period=sampling_period,
+            weights=weights,
+            limits=limits,
+            contraction=contraction,
+            rk4_substeps=rk4_substeps,
+        )
+        opts = {**DEFAULT_IPOPT_OPTIONS, **(solver_options or {})}
+        opts["expand"] = True
+        self.solver = ca.nlpsol("lmpc_kinematic", "ipopt", self.ocp.nlp(), opts)
+        self._w: np.ndarray | None = None
+        self._lam_g: np.ndarray | None = None
+        self._lam_x: np.ndarray | None = None
+        self._prev = np.zeros(NU)
+        self._clipped = 0
+
+    @property
+    def previous_command(self) -> np.ndarray:
+        """The command applied at the last step (the rate limit's reference)."""
+        return self._prev.copy()
+
+    def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
+        """Forget the warm start; ``command0`` is ``[v, w]`` applied before ``t0``."""
+        self._w = self._lam_g = self._lam_x = None
+        self._prev = np.asarray(command0, dtype=float).reshape(-1)[:NU].copy()
+        self._clipped = 0
+
+    def run_summary(self) -> dict[str, int]:
+        """Count since :meth:`reset` of steps whose candidate command had to be clipped."""
+        return {"candidate_clipped_steps": self._clipped}
+
+    def step(self, t: float, state: np.ndarray) -> ControlStep:
+        """Solve at ``(t, state)``; only the pose ``state[:3]`` is used."""
+        ocp, N = self.ocp, self.ocp.N
+        eta = np.asarray(state, dtype=float)[:NX]
+        ref = self.reference.evaluate(t + self.sampling_period * np.arange(N + 1))
+        eta_d = ref.eta_d.copy()
+        eta_d[:, 2] += 2 * np.pi * np.round((eta[2] - eta_d[0, 2]) / (2 * np.pi))
+        v_d, w_d = ref.nu_d[:, 0], ref.nu_d[:, 2]
+
+        aux = self.law.evaluate(tracking_error(eta, eta_d[0]), v_d=v_d[0], w_d=w_d[0])
+        U_h = self.limits.project(aux.command, self._prev)
+        clipped = bool(np.any(np.abs(U_h - aux.command) > 1e-12))
+        self._clipped += int(clipped)
+        scale = float(np.linalg.norm(aux.gradient))
+        c = aux.gradient / scale if scale > 1e-12 else np.zeros(NU)
+        d = float(c @ U_h)
+        p = ocp.parameters(eta, self._prev, eta_d, v_d, w_d, c, d)
+
+        args: dict[str, Any] = {
+            "x0": self._initial_guess(eta, ref, eta_d, U_h),
+            "p": p,
+            "lbx": ocp.lbx,
+            "ubx": ocp.ubx,
+            "lbg": ocp.lbg,
+            "ubg": ocp.ubg,
+        }
+        if self._lam_g is not None:
+            args["lam_g0"], args["lam_x0"] = self._lam_g, self._lam_x
+        tic = time.perf_counter()
+        sol = self.solver(**args)
+        solve_time = time.perf_counter() - tic
+        stats = self.solver.stats()
+        w_opt = np.asarray(sol["x"]).reshape(-1)
+        _, U = ocp.unpack(w_opt)
+        ok_solver = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w_opt)))
+        ok_limits = self.limits.admissible(U[0], self._prev, tol=LIMIT_TOL)
+        ok_contraction = (not self.contraction) or float(c @ U[0]) <= d + CONTRACTION_TOL
+        if ok_solver and ok_limits and ok_contraction:
+            command = self.limits.project(U[0], self._prev)
+            status = StepStatus.OPTIMAL
+            self._w = w_opt
+            self._lam_g = np.asarray(sol["lam_g"]).reshape(-1)
+            self._lam_x = np.asarray(sol["lam_x"]).reshape(-1)
+        else:
+            command = U_h
+            status = StepStatus.FALLBACK_SOLVER if not ok_solver else StepStatus.FALLBACK_INFEASIBLE
+            self._w = self._lam_g = self._lam_x = None
+        self._prev = command.copy()
+        return ControlStep(
+            command=command,
+            status=status,
+            solve_time_s=solve_time,
+            iterations=int(stats.get("iter_count", 0)),
+            contraction_margin=float(c @ (U_h - command)),
+            solver_message=str(stats.get("return_status", "")),
+            extras={
+                "V": aux.V,
+                "solver_time_s": float(stats.get("t_wall_total", solve_time)),
+                "candidate_clipped": float(clipped),
+            },
+        )
+
+    def _initial_guess(
+        self, eta: np.ndarray, ref: ReferenceSample, eta_d: np.ndarray, U_h: np.ndarray
+    ) -> np.ndarray:
+        ocp = self.ocp
+        if self._w is not None:
+            X, U = ocp.unpack(self._w)
+            U = np.vstack([U[1:], U[-1:]])
+            X = np.vstack([X[1:], ocp.step_pose(X[-1], U[-1]).reshape(1, -1)])
+            X[0] = eta
+            return ocp.pack(X, U)
+        return ocp.pack(*self.candidate_rollout(eta, ref, eta_d, U_h))
+
+    def candidate_rollout(
+        self, eta: np.ndarray, ref: ReferenceSample, eta_d: np.ndarray, U_h: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Roll the predictor out under the admissible bounded law (a feasible guess)."""
+        ocp = self.ocp
+        X = np.empty((ocp.N + 1, NX))
+        U = np.empty((ocp.N, NU))
+        X[0] = eta
+        prev = U_h
+        for i in range(ocp.N):
+            if i == 0:
+                U[0] = U_h
+            else:
+                aux = self.law.evaluate(
+                    tracking_error(X[i], eta_d[i]), v_d=ref.nu_d[i, 0], w_d=ref.nu_d[i, 2]
+                )
+                U[i] = self.limits.project(aux.command, prev)
+            prev = U[i]
+            X[i + 1] = ocp.step_pose(X[i], U[i])
+        return X, U
