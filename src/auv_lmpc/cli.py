@@ -21,6 +21,7 @@ from rich.table import Table
 
 from auv_lmpc.expressions import ExpressionError
 from auv_lmpc.reference import ReferenceCurveError
+from auv_lmpc.roa import ROAError, ROASettings, estimate_region, plot_roa, roa_summary
 from auv_lmpc.runner import RunOutput, run_scenario, write_run
 from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 
@@ -32,7 +33,7 @@ app = typer.Typer(
 console = Console()
 err_console = Console(stderr=True)
 
-USER_ERRORS = (ScenarioError, ExpressionError, ReferenceCurveError, FileNotFoundError)
+USER_ERRORS = (ScenarioError, ExpressionError, ReferenceCurveError, FileNotFoundError, ROAError)
 EXIT_USER_ERROR = 2
 
 
@@ -172,6 +173,51 @@ def run(
     output = run_with_progress(sc)
     write_run(output, out_dir)
     console.print(summary_table(output.metrics, f"{sc.name} — {sc.controller.kind}"))
+    console.print(f"outputs written to [bold]{out_dir}[/bold]")
+
+
+@app.command()
+def roa(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path (kind = 'lmpc').")],
+    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-roa-TIME).")] = None,
+    samples: Annotated[int, typer.Option("--samples", help="Simulated starts (half inside, half outside).")] = 24,
+    duration: Annotated[float, typer.Option("--duration", help="Closed-loop duration of each start (s).")] = 15.0,
+    velocity: Annotated[str, typer.Option(
+        "--velocity", help="Initial velocity: 'sliding' (s = 0), 'reference' or 'rest'.")] = "sliding",
+    seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+) -> None:
+    """Estimate the dynamic LMPC's region of attraction; write roa.json and roa.png."""
+    import json
+
+    sc = load_or_exit(scenario)
+    with user_errors(scenario):
+        settings = ROASettings(samples=samples, duration=duration, velocity=velocity, seed=seed)
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} starts"), TimeElapsedColumn(),
+                      console=console) as progress:
+            task = progress.add_task(f"{sc.name}: level search, then starts", total=samples)
+            region = estimate_region(
+                sc, settings, on_start=lambda k, n: progress.update(task, completed=k, total=n)
+            )
+    out_dir = out if out is not None else default_out_dir(f"{sc.name}-roa")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = roa_summary(region, sc.name, settings)
+    (out_dir / "roa.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_roa(region, out_dir / "roa.png", title=f"{sc.name}: estimated region of attraction")
+    table = Table(title=f"{sc.name} — region of attraction", header_style="bold")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    fin, fout = summary["fraction_converged_inside"], summary["fraction_converged_outside"]
+    for name, value in (
+        ("rho (certified level)", _fmt(summary["rho"])),
+        ("V at zero position error", _fmt(summary["slice"]["V_at_zero_position_error"])),
+        ("largest position error inside", _fmt(region.extent, " m")),
+        ("starts inside / outside", f"{summary['n_inside']} / {summary['n_outside']}"),
+        ("converged inside", _fmt(fin)),
+        ("converged outside", _fmt(fout)),
+    ):
+        table.add_row(name, value)
+    console.print(table)
     console.print(f"outputs written to [bold]{out_dir}[/bold]")
 
 

@@ -1,0 +1,99 @@
+"""Region of attraction of the dynamic LMPC (sublevel set of the backstepping V)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.roa import (
+    BacksteppingLevelSets,
+    ROAError,
+    ROASettings,
+    estimate_region,
+    initial_level,
+    roa_summary,
+)
+from auv_lmpc.scenario import load_scenario
+
+
+def _sets(case: str) -> tuple[BacksteppingLevelSets, float]:
+    sc = load_scenario(case)
+    p = sc.vehicle_params
+    return (
+        BacksteppingLevelSets(
+            p,
+            BacksteppingLaw(p, sc.controller.gains),
+            sc.build_reference(),
+            sc.controller.limits(p).magnitude[0],
+        ),
+        sc.duration,
+    )
+
+
+def test_V_of_the_coordinates_equals_the_law_s_V():
+    sets, _ = _sets("case1")
+    rng = np.random.default_rng(3)
+    ref = sets.reference.evaluate([2.7])
+    for _ in range(20):
+        e, sigma = rng.normal(size=3) * 0.3, rng.normal(size=3) * 0.2
+        out = sets.law.evaluate(sets.state(e, sigma, ref), ref, 0)
+        assert np.isclose(out.V, sets.V(e, sigma), rtol=1e-10)
+        assert np.allclose(out.e, e, atol=1e-12)
+        assert np.allclose(out.sigma, sigma, atol=1e-12)
+
+
+def test_auxiliary_thrust_is_admissible_on_fresh_samples_of_the_level_set():
+    """The certificate, checked on points the estimator never saw: random directions,
+    radii and reference times with V <= rho all give |B^+ tau_h| <= T_max."""
+    sets, t_end = _sets("case1")
+    level = sets.estimate_level(
+        t_end=t_end, n_directions=40, n_times=4, n_starts=2, rng=np.random.default_rng(1)
+    )
+    assert 0.0 < level.rho < level.heading_cap
+    assert level.rho <= min(level.rho_sampling, level.rho_optimised)
+    rng = np.random.default_rng(12345)
+    for _ in range(300):
+        z = rng.normal(size=6)
+        z /= np.linalg.norm(z)
+        r = np.sqrt(2.0 * level.rho) * rng.uniform(0.0, 1.0) ** (1 / 6)
+        e, sigma = sets.point(z, r)
+        ref = sets.reference.evaluate([rng.uniform(0.0, t_end)])
+        assert sets.V(e, sigma) <= level.rho * (1 + 1e-12)
+        assert sets.thrust_excess(e, sigma, ref) <= 0.0
+
+
+@pytest.mark.slow
+def test_every_sampled_start_inside_the_region_converges():
+    sc = load_scenario("case1")
+    settings = ROASettings(samples=6, duration=10.0, n_directions=40, n_times=4, n_starts=2, seed=2)
+    region = estimate_region(sc, settings)
+    inside = [o for o in region.outcomes if o.inside]
+    assert len(inside) == 3 and len(region.outcomes) == 6
+    assert all(o.converged for o in inside)
+    assert all(region.level.rho >= o.V0 for o in inside)
+    assert all(region.level.rho < o.V0 for o in region.outcomes if not o.inside)
+    summary = roa_summary(region, sc.name, settings)
+    assert summary["fraction_converged_inside"] == 1.0
+    assert summary["slice"]["max_position_error_inside_m"] > 0.1
+    # with s = 0 (the default slice) V(0, x0) = 1/2 e^T Kp e
+    o = inside[0]
+    assert np.isclose(o.V0, 0.5 * (o.e_x**2 + o.e_y**2 + region.heading_error0**2))
+    assert np.isclose(
+        initial_level(
+            region.sets,
+            sc.build_reference().evaluate([0.0]),
+            o.e_x,
+            o.e_y,
+            region.heading_error0,
+            "sliding",
+        ),
+        o.V0,
+    )
+
+
+def test_roa_needs_the_dynamic_lmpc():
+    with pytest.raises(ROAError, match="controller.kind"):
+        estimate_region(load_scenario("case1-kinematic"), ROASettings(samples=0))
+    with pytest.raises(ROAError, match="velocity"):
+        ROASettings(velocity="fast")
