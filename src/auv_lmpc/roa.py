@@ -523,7 +523,7 @@ def estimate_region(
     )
     outcomes = check_by_simulation(
         starts,
-        plant=DynamicPlant(params),
+        plant=cast(Plant, DynamicPlant(params)),
         controller=scenario.build_controller(reference),
         reference=reference,
         sets=sets,
