@@ -19,11 +19,25 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from auv_lmpc.compare import (
+    DEFAULT_CONTROLLERS,
+    ComparisonError,
+    parse_controllers,
+    run_comparison,
+    write_comparison,
+)
 from auv_lmpc.expressions import ExpressionError
+from auv_lmpc.plant_config import PlantSignalError
 from auv_lmpc.reference import ReferenceCurveError
 from auv_lmpc.roa import ROAError, ROASettings, estimate_region, plot_roa, roa_summary
 from auv_lmpc.runner import RunOutput, run_scenario, write_run
-from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
+from auv_lmpc.scenario import (
+    Scenario,
+    ScenarioError,
+    builtin_scenarios,
+    controller_config_classes,
+    load_scenario,
+)
 
 app = typer.Typer(
     add_completion=False,
@@ -33,7 +47,15 @@ app = typer.Typer(
 console = Console()
 err_console = Console(stderr=True)
 
-USER_ERRORS = (ScenarioError, ExpressionError, ReferenceCurveError, FileNotFoundError, ROAError)
+USER_ERRORS = (
+    ScenarioError,
+    ExpressionError,
+    ReferenceCurveError,
+    PlantSignalError,
+    ComparisonError,
+    FileNotFoundError,
+    ROAError,
+)
 EXIT_USER_ERROR = 2
 
 
@@ -41,11 +63,10 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
     """One line per invalid field, with the field's dotted path and a hint."""
     lines = [f"invalid scenario {source!r}:"]
     for err in exc.errors():
-        loc = [str(p) for p in err["loc"] if p not in ("function-after",)]
-        if len(loc) >= 2 and loc[0] == "controller" and not loc[1].islower() is False:
+        loc = [str(p) for p in err["loc"]]
+        if len(loc) >= 2 and loc[0] == "controller" and loc[1] in _controller_kinds():
             # drop the discriminator tag pydantic inserts (controller.lmpc.horizon)
-            if loc[1] in _controller_kinds():
-                loc = [loc[0], *loc[2:]]
+            loc = [loc[0], *loc[2:]]
         field = ".".join(loc) or "(top level)"
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
@@ -55,22 +76,17 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
         elif err["type"] == "union_tag_invalid":
             msg = f"unknown controller kind; use one of: {', '.join(_controller_kinds())}"
         value = err.get("input")
-        shown = "" if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict) else f" (got {value!r})"
+        shown = (
+            ""
+            if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict)
+            else f" (got {value!r})"
+        )
         lines.append(f"  {field}: {msg}{shown}")
     return "\n".join(lines)
 
 
 def _controller_kinds() -> list[str]:
-    from typing import get_args
-
-    from auv_lmpc.scenario import ControllerConfig
-
-    kinds: list[str] = []
-    inner = get_args(ControllerConfig)[0]
-    members = get_args(inner) or (inner,)
-    for member in members:
-        kinds += list(get_args(member.model_fields["kind"].annotation))
-    return kinds
+    return list(controller_config_classes())
 
 
 @contextmanager
@@ -79,7 +95,9 @@ def user_errors(source: str) -> Iterator[None]:
     try:
         yield
     except ValidationError as exc:
-        err_console.print(f"[red]error:[/red] {format_validation_error(source, exc)}", highlight=False)
+        err_console.print(
+            f"[red]error:[/red] {format_validation_error(source, exc)}", highlight=False
+        )
         raise typer.Exit(EXIT_USER_ERROR) from None
     except USER_ERRORS as exc:
         err_console.print(f"[red]error:[/red] {exc}", highlight=False)
@@ -91,8 +109,9 @@ def load_or_exit(source: str) -> Scenario:
     with user_errors(source):
         scenario = load_scenario(source)
         scenario.build_reference()
+        scenario.controller_limits()
         if not scenario.is_kinematic:
-            _ = scenario.vehicle_params
+            scenario.plant.check_signals(scenario.duration)
         return scenario
     raise AssertionError("unreachable")  # pragma: no cover
 
@@ -138,13 +157,24 @@ def summary_table(metrics: dict[str, Any], title: str) -> Table:
         ("converged within 5 cm at", _fmt(metrics["convergence_time_s"], " s")),
         ("peak |thrust|", _fmt(metrics["max_abs_thrust"], "")),
         ("peak |thrust step|", _fmt(metrics["max_abs_thrust_step"], "")),
-        ("limit violations (thrust / rate)",
-         f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}"),
+        (
+            "limit violations (thrust / rate)",
+            f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}",
+        ),
+        (
+            "steps at thrust / rate limit / contraction",
+            f"{metrics['thrust_limit_active_steps']} / {metrics['rate_limit_active_steps']} / "
+            f"{metrics['contraction_active_steps']} of {metrics['steps']}",
+        ),
         ("fallbacks", str(metrics["fallback_count"])),
         ("contraction violations", str(metrics["contraction_violations"])),
-        ("solve time median / p95 / max",
-         " / ".join(_fmt(metrics[k], " ms", 1e3, 3)
-                    for k in ("solve_time_median_s", "solve_time_p95_s", "solve_time_max_s"))),
+        (
+            "solve time median / p95 / max",
+            " / ".join(
+                _fmt(metrics[k], " ms", 1e3, 3)
+                for k in ("solve_time_median_s", "solve_time_p95_s", "solve_time_max_s")
+            ),
+        ),
     ]
     for name, value in rows:
         table.add_row(name, value)
@@ -165,7 +195,9 @@ def default_out_dir(name: str) -> Path:
 @app.command()
 def run(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path.")],
-    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-TIME).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-TIME).")
+    ] = None,
 ) -> None:
     """Run a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
     sc = load_or_exit(scenario)
@@ -178,12 +210,24 @@ def run(
 
 @app.command()
 def roa(
-    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path (kind = 'lmpc').")],
-    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-roa-TIME).")] = None,
-    samples: Annotated[int, typer.Option("--samples", help="Simulated starts (half inside, half outside).")] = 24,
-    duration: Annotated[float, typer.Option("--duration", help="Closed-loop duration of each start (s).")] = 15.0,
-    velocity: Annotated[str, typer.Option(
-        "--velocity", help="Initial velocity: 'sliding' (s = 0), 'reference' or 'rest'.")] = "sliding",
+    scenario: Annotated[
+        str, typer.Argument(help="Built-in scenario name or TOML path (kind = 'lmpc').")
+    ],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-roa-TIME).")
+    ] = None,
+    samples: Annotated[
+        int, typer.Option("--samples", help="Simulated starts (half inside, half outside).")
+    ] = 24,
+    duration: Annotated[
+        float, typer.Option("--duration", help="Closed-loop duration of each start (s).")
+    ] = 15.0,
+    velocity: Annotated[
+        str,
+        typer.Option(
+            "--velocity", help="Initial velocity: 'sliding' (s = 0), 'reference' or 'rest'."
+        ),
+    ] = "sliding",
     seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
 ) -> None:
     """Estimate the dynamic LMPC's region of attraction; write roa.json and roa.png."""
@@ -192,9 +236,13 @@ def roa(
     sc = load_or_exit(scenario)
     with user_errors(scenario):
         settings = ROASettings(samples=samples, duration=duration, velocity=velocity, seed=seed)
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} starts"), TimeElapsedColumn(),
-                      console=console) as progress:
+        with Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} starts"),
+            TimeElapsedColumn(),
+            console=console,
+        ) as progress:
             task = progress.add_task(f"{sc.name}: level search, then starts", total=samples)
             region = estimate_region(
                 sc, settings, on_start=lambda k, n: progress.update(task, completed=k, total=n)
@@ -219,6 +267,80 @@ def roa(
         table.add_row(name, value)
     console.print(table)
     console.print(f"outputs written to [bold]{out_dir}[/bold]")
+
+
+@app.command()
+def compare(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path.")],
+    controllers: Annotated[
+        str, typer.Option("--controllers", help="Comma-separated controller kinds.")
+    ] = ",".join(DEFAULT_CONTROLLERS),
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-compare-TIME).")
+    ] = None,
+) -> None:
+    """Run several controllers on one scenario; write overlaid figures, comparison.csv,
+    report.md and a self-contained report.html."""
+    with user_errors("--controllers"):
+        kinds = parse_controllers(controllers)
+    sc = load_or_exit(scenario)
+    out_dir = out if out is not None else default_out_dir(f"{sc.name}-compare")
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} steps"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as progress:
+
+        def on_run(kind: str) -> Any:
+            task = progress.add_task(f"{sc.name} — {kind}", total=None)
+            return lambda k, n: progress.update(task, completed=k, total=n)
+
+        with user_errors(sc.name):
+            comparison = run_comparison(sc, kinds, on_run=on_run)
+    write_comparison(comparison, out_dir)
+    console.print(comparison_table(comparison.rows(), f"{sc.name}: comparison"))
+    console.print(f"report written to [bold]{out_dir / 'report.md'}[/bold] (and report.html)")
+
+
+def comparison_table(rows: list[dict[str, Any]], title: str) -> Table:
+    """The metrics of several runs side by side."""
+    from auv_lmpc.report import metrics_table
+
+    data = metrics_table(rows)
+    table = Table(title=title, show_header=True, header_style="bold")
+    for i, head in enumerate(data.header):
+        table.add_column(head, justify="left" if i < 2 else "right")
+    for row in data.rows:
+        table.add_row(*row)
+    return table
+
+
+@app.command()
+def reproduce(
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default: runs/reproduce-TIME).")
+    ] = None,
+) -> None:
+    """Regenerate the seed's Figs. 2–7 (Case 1, Case 2) and the comparison with backstepping."""
+    from auv_lmpc.reproduce import reproduce as run_reproduce
+
+    out_dir = out if out is not None else default_out_dir("reproduce")
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} steps"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as progress:
+
+        def on_run(case: str, key: str) -> Any:
+            task = progress.add_task(f"{case} — {key}", total=None)
+            return lambda k, n: progress.update(task, completed=k, total=n)
+
+        run_reproduce(out_dir, on_run=on_run)
+    console.print(f"figures and report written to [bold]{out_dir}[/bold] (report.md, report.html)")
 
 
 @app.command()

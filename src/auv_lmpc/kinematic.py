@@ -95,8 +95,9 @@ def tracking_error(eta: np.ndarray, eta_d: np.ndarray) -> np.ndarray:
 
     Examples
     --------
-    >>> tracking_error(np.array([0.0, 0.0, np.pi / 2]), np.array([0.0, 1.0, np.pi / 2]))
-    array([1., 0., 0.])
+    >>> x_e = tracking_error(np.array([0.0, 0.0, np.pi / 2]), np.array([0.0, 1.0, np.pi / 2]))
+    >>> [round(float(v), 12) for v in x_e]
+    [1.0, 0.0, 0.0]
     """
     eta = np.asarray(eta, dtype=float)
     d = np.asarray(eta_d, dtype=float) - eta

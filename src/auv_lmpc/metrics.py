@@ -18,6 +18,8 @@ CONVERGENCE_RADIUS = 0.05
 """Position error (m) within which the vehicle counts as converged."""
 LIMIT_TOL = 1e-6
 """Absolute tolerance for counting limit violations (input units)."""
+ACTIVE_TOL = 1e-3
+"""Distance (input units) to a limit within which the limit counts as active."""
 CONTRACTION_TOL = 1e-3
 """Tolerance (N, normalised contraction margin) for counting contraction violations."""
 
@@ -33,6 +35,8 @@ class TrajectoryArrays:
     fallback: np.ndarray
     solve_time_s: np.ndarray
     contraction_margin: np.ndarray
+    saturated: np.ndarray | None = None
+    """1/0 per step where an explicit law reports clipping of its input, else ``nan``."""
 
 
 def convergence_time(t: np.ndarray, error: np.ndarray, radius: float = CONVERGENCE_RADIUS) -> float:
@@ -75,6 +79,7 @@ def compute_metrics(
     solve = data.solve_time_s[np.isfinite(data.solve_time_s)]
     margin = data.contraction_margin[np.isfinite(data.contraction_margin)]
     conv = convergence_time(t, pos_err)
+    sat = None if data.saturated is None else data.saturated[np.isfinite(data.saturated)]
 
     def _opt(x: float) -> float | None:
         return None if not np.isfinite(x) else float(x)
@@ -96,10 +101,22 @@ def compute_metrics(
         "total_input_variation": float(np.abs(steps).sum()),
         "max_abs_thrust": float(np.abs(U).max()),
         "max_abs_thrust_step": float(np.abs(steps).max()),
-        "thrust_limit_violations": int(np.sum(np.any(np.abs(U) > limits.magnitude + LIMIT_TOL, axis=1))),
-        "rate_limit_violations": int(np.sum(np.any(np.abs(steps) > limits.step + LIMIT_TOL, axis=1))),
+        "thrust_limit_violations": int(
+            np.sum(np.any(np.abs(U) > limits.magnitude + LIMIT_TOL, axis=1))
+        ),
+        "rate_limit_violations": int(
+            np.sum(np.any(np.abs(steps) > limits.step + LIMIT_TOL, axis=1))
+        ),
+        "thrust_limit_active_steps": int(
+            np.sum(np.any(np.abs(U) >= limits.magnitude - ACTIVE_TOL, axis=1))
+        ),
+        "rate_limit_active_steps": int(
+            np.sum(np.any(np.abs(steps) >= limits.step - ACTIVE_TOL, axis=1))
+        ),
         "fallback_count": int(np.sum(data.fallback)),
+        "contraction_active_steps": int(np.sum(np.abs(margin) <= CONTRACTION_TOL)),
         "contraction_violations": int(np.sum(margin < -CONTRACTION_TOL)),
+        "saturated_steps": int(np.sum(sat > 0.5)) if sat is not None and sat.size else None,
         "solve_time_median_s": _opt(float(np.median(solve))) if solve.size else None,
         "solve_time_p95_s": _opt(float(np.percentile(solve, 95))) if solve.size else None,
         "solve_time_max_s": _opt(float(np.max(solve))) if solve.size else None,

@@ -17,7 +17,7 @@ import tomllib
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import casadi as ca
 import numpy as np
@@ -25,16 +25,19 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
+from auv_lmpc.controllers.backstepping import BacksteppingController
 from auv_lmpc.controllers.base import Controller
 from auv_lmpc.controllers.cascade import CascadeController, VelocityController, VelocityGains
 from auv_lmpc.controllers.kinematic_lmpc import KinematicLMPC
 from auv_lmpc.controllers.lmpc import DynamicLMPC
 from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.controllers.pid import PIDController, PIDGains
 from auv_lmpc.expressions import parse_expression
 from auv_lmpc.kinematic import KinematicGains, KinematicLaw
 from auv_lmpc.kinematic_plant import KINEMATIC_VEHICLE, KinematicPlant
 from auv_lmpc.limits import InputLimits
-from auv_lmpc.plant import DynamicPlant, Plant
+from auv_lmpc.plant import Plant
+from auv_lmpc.plant_config import PlantConfig
 from auv_lmpc.reference import Reference
 from auv_lmpc.vehicle import BUILTIN_VEHICLES, VehicleParams, load_vehicle
 
@@ -142,9 +145,87 @@ class LMPCConfig(BaseModel):
 
     def limits(self, params: VehicleParams) -> InputLimits:
         """Thrust magnitude and per-step limits."""
-        t_max = self.thrust_max if self.thrust_max is not None else params.thrust_max
-        n = params.n_thrusters
-        return InputLimits(np.full(n, t_max), np.full(n, self.thrust_rate_max * self.sampling_period))
+        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
+
+
+def _thrust_limits(
+    params: VehicleParams, thrust_max: float | None, rate_max: float, sampling_period: float
+) -> InputLimits:
+    """Thrust limits of a thrust-commanding controller, checked against the vehicle's."""
+    t_max = thrust_max if thrust_max is not None else params.thrust_max
+    if t_max > params.thrust_max:
+        raise ScenarioError(
+            f"controller.thrust_max ({t_max:g} N) exceeds the thruster limit of vehicle "
+            f"{params.name!r} ({params.thrust_max:g} N); lower it or edit the vehicle file"
+        )
+    n = params.n_thrusters
+    return InputLimits(np.full(n, t_max), np.full(n, rate_max * sampling_period))
+
+
+TUNED_BACKSTEPPING_GAINS = BacksteppingGains(
+    Lambda=(1.0, 1.0, 1.0), Kp=(800.0, 800.0, 80.0), Kd=(800.0, 800.0, 80.0)
+)
+"""Gains of the stand-alone backstepping baseline, tuned on Case 1 and Case 2 (sweep of
+``Kp = Kd`` over 1-1000 in x, y and 10-100 in yaw): position IAE 0.68 / 1.16 m s. The
+MPC4AMVs gains (all ones), which the LMPC uses as its auxiliary law, give 28.8 / 5.9 m s
+because ``Kp = 1 N/m`` is a negligible spring for a 284 kg vehicle."""
+
+
+class BacksteppingConfig(BaseModel):
+    """The backstepping law alone, allocated with ``B^+`` and clipped to the thrust and
+    rate limits (``kind = "backstepping"``)."""
+
+    model_config = _STRICT
+    kind: Literal["backstepping"] = "backstepping"
+    sampling_period: PositiveFloat = 0.2
+    thrust_max: PositiveFloat | None = Field(
+        default=None, description="N per thruster; default: the vehicle file's limit"
+    )
+    thrust_rate_max: PositiveFloat = Field(default=1000.0, description="N/s per thruster")
+    gains: BacksteppingGains = TUNED_BACKSTEPPING_GAINS
+
+    def build(self, params: VehicleParams, reference: Reference) -> Controller:
+        """Instantiate the controller for ``params`` and ``reference``."""
+        return BacksteppingController(
+            params,
+            reference,
+            BacksteppingLaw(params, self.gains),
+            sampling_period=self.sampling_period,
+            limits=self.limits(params),
+            name=self.kind,
+        )
+
+    def limits(self, params: VehicleParams) -> InputLimits:
+        """Thrust magnitude and per-step limits."""
+        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
+
+
+class PIDConfig(BaseModel):
+    """Nonlinear PID + reference feed-forward with anti-windup (``kind = "pid"``)."""
+
+    model_config = _STRICT
+    kind: Literal["pid"] = "pid"
+    sampling_period: PositiveFloat = 0.2
+    thrust_max: PositiveFloat | None = Field(
+        default=None, description="N per thruster; default: the vehicle file's limit"
+    )
+    thrust_rate_max: PositiveFloat = Field(default=1000.0, description="N/s per thruster")
+    gains: PIDGains = PIDGains()
+
+    def build(self, params: VehicleParams, reference: Reference) -> Controller:
+        """Instantiate the controller for ``params`` and ``reference``."""
+        return PIDController(
+            params,
+            reference,
+            self.gains,
+            sampling_period=self.sampling_period,
+            limits=self.limits(params),
+            name=self.kind,
+        )
+
+    def limits(self, params: VehicleParams) -> InputLimits:
+        """Thrust magnitude and per-step limits."""
+        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
 
 
 class InnerLoopConfig(BaseModel):
@@ -152,7 +233,9 @@ class InnerLoopConfig(BaseModel):
 
     model_config = _STRICT
     inner_steps: int = Field(
-        default=1, ge=1, le=100,
+        default=1,
+        ge=1,
+        le=100,
         description="inner samples per outer sample (default 1: the LMPC's rate)",
     )
     gains: VelocityGains = VelocityGains()
@@ -207,9 +290,19 @@ class KinematicLMPCConfig(BaseModel):
         """Thrust limits of the cascade, per inner step."""
         inner = self.inner
         t_max = inner.thrust_max if inner.thrust_max is not None else params.thrust_max
+        if t_max > params.thrust_max:
+            raise ScenarioError(
+                f"controller.inner.thrust_max ({t_max:g} N) exceeds the thruster limit of"
+                f" vehicle {params.name!r} ({params.thrust_max:g} N)"
+            )
         period = self.sampling_period / inner.inner_steps
         n = params.n_thrusters
         return InputLimits(np.full(n, t_max), np.full(n, inner.thrust_rate_max * period))
+
+    def limits(self, params: VehicleParams | None) -> InputLimits:
+        """The limits of what the controller returns: the command limits on the kinematic
+        vehicle (``params is None``), the thrust limits in the cascade."""
+        return self.command_limits() if params is None else self.thrust_limits(params)
 
     def build(self, params: VehicleParams | None, reference: Reference) -> Controller:
         """The kinematic LMPC (``params is None``: kinematic vehicle) or the cascade."""
@@ -233,7 +326,10 @@ class KinematicLMPCConfig(BaseModel):
         )
 
 
-ControllerConfig = Annotated[LMPCConfig | KinematicLMPCConfig, Field(discriminator="kind")]
+ControllerConfig = Annotated[
+    LMPCConfig | BacksteppingConfig | PIDConfig | KinematicLMPCConfig,
+    Field(discriminator="kind"),
+]
 
 
 class Scenario(BaseModel):
@@ -247,14 +343,22 @@ class Scenario(BaseModel):
     initial_state: InitialState
     vehicle: VehicleConfig = VehicleConfig()
     controller: ControllerConfig
+    plant: PlantConfig = PlantConfig()
     base_dir: Path | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")
-    def _check_horizon(self) -> Scenario:
-        if self.duration < self.controller.sampling_period:
-            raise ValueError("duration must be at least one sampling period")
-        if self.duration / self.controller.sampling_period > 1_000_000:
-            raise ValueError("duration / sampling_period exceeds 1e6 steps")
+    def _check_duration(self) -> Scenario:
+        delta = self.controller.sampling_period
+        steps = self.duration / delta
+        if steps < 1.0 - 1e-9:
+            raise ValueError("duration must be at least one controller.sampling_period")
+        if steps > 1_000_000:
+            raise ValueError("duration / controller.sampling_period exceeds 1e6 steps")
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError(
+                f"duration ({self.duration:g} s) must be a whole number of "
+                f"controller.sampling_period ({delta:g} s); e.g. {round(steps) * delta:g}"
+            )
         if self.is_kinematic and not isinstance(self.controller, KinematicLMPCConfig):
             raise ValueError(
                 f"vehicle.model = {KINEMATIC_VEHICLE!r} has no thrusters: it needs"
@@ -264,6 +368,11 @@ class Scenario(BaseModel):
             raise ValueError(
                 "initial_state.nu: the kinematic vehicle's velocity is its command (zero before"
                 " t = 0); leave nu out"
+            )
+        if self.is_kinematic and not self.plant.is_nominal:
+            raise ValueError(
+                "plant: disturbances, mismatch and noise act on a dynamic vehicle; the"
+                f" {KINEMATIC_VEHICLE!r} vehicle takes none"
             )
         return self
 
@@ -292,6 +401,12 @@ class Scenario(BaseModel):
         ref.check_speed(self.duration + (horizon + 1) * self.controller.sampling_period)
         return ref
 
+    def controller_limits(self) -> InputLimits:
+        """The limits of the controller's output (builds the vehicle; raises on a bad one)."""
+        if isinstance(self.controller, KinematicLMPCConfig):
+            return self.controller.limits(None if self.is_kinematic else self.vehicle_params)
+        return self.controller.limits(self.vehicle_params)
+
     def build_controller(self, reference: Reference | None = None) -> Controller:
         """The controller described by ``[controller]``."""
         ref = reference if reference is not None else self.build_reference()
@@ -301,10 +416,11 @@ class Scenario(BaseModel):
         return self.controller.build(self.vehicle_params, ref)
 
     def build_plant(self) -> Plant:
-        """The simulated vehicle."""
+        """The simulated vehicle, with the ``[plant]`` disturbances and mismatch."""
         if self.is_kinematic:
             return KinematicPlant()
-        return DynamicPlant(self.vehicle_params)
+        self.plant.check_signals(self.duration)
+        return self.plant.build(self.vehicle_params)
 
     def resolved_toml(self) -> str:
         """The fully resolved scenario as TOML (defaults filled in)."""
@@ -321,6 +437,17 @@ class Scenario(BaseModel):
             elif self.controller.inner.thrust_max is None:
                 data["controller"]["inner"]["thrust_max"] = self.vehicle_params.thrust_max
         return tomli_w.dumps(_drop_none(data))
+
+
+def controller_config_classes() -> dict[str, type[BaseModel]]:
+    """The registry of controller ``kind`` -> scenario config class."""
+    union = get_args(ControllerConfig)[0]
+    members = get_args(union) or (union,)
+    out: dict[str, type[BaseModel]] = {}
+    for member in members:
+        for kind in get_args(member.model_fields["kind"].annotation):
+            out[str(kind)] = member
+    return out
 
 
 def _drop_none(data: Any) -> Any:
@@ -383,9 +510,11 @@ def step_count(scenario: Scenario) -> int:
 
 
 __all__ = [
+    "BacksteppingConfig",
     "InnerLoopConfig",
     "KinematicLMPCConfig",
     "LMPCConfig",
+    "PIDConfig",
     "Scenario",
     "ScenarioError",
     "builtin_scenarios",
