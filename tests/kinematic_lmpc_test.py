@@ -59,7 +59,10 @@ def test_cascade_on_falcon_tracks_below_five_centimetres(case):
     assert np.all(res.contraction_margin[optimal] >= -CONTRACTION_TOL)
     assert run.metrics["thrust_limit_violations"] == 0
     assert run.metrics["rate_limit_violations"] == 0
-    assert "inner_saturated_steps" in run.metrics
+    # clipping of the inner loop is recorded per step and counted
+    assert np.all(np.isin(res.saturated, (0.0, 1.0)))
+    assert run.metrics["saturated_steps"] == int(np.sum(res.saturated))
+    assert "candidate_clipped_steps" in run.metrics
 
 
 def test_candidate_is_always_feasible_so_a_failed_solve_falls_back_within_limits():

@@ -327,7 +327,8 @@ def sample_starts(
     velocity: str = "sliding",
 ) -> list[tuple[float, float, float, bool]]:
     """``n_samples`` position errors in ``[-half_width, half_width]^2``: half inside the
-    region (rejection sampling), half outside. Returns ``(e_x, e_y, V0, inside)``."""
+    region (rejection sampling), half outside; all outside if the region is empty.
+    Returns ``(e_x, e_y, V0, inside)``."""
     want_in = n_samples // 2 + n_samples % 2
     want_out = n_samples - want_in
     inside: list[tuple[float, float, float, bool]] = []
@@ -341,6 +342,14 @@ def sample_starts(
             inside.append((float(ex), float(ey), V0, True))
         elif rho < V0 and len(outside) < want_out:
             outside.append((float(ex), float(ey), V0, False))
+    if len(inside) < want_in:  # an empty (or tiny) region: spend the rest outside
+        for _ in range(200 * max(n_samples, 1)):
+            if len(inside) + len(outside) >= n_samples:
+                break
+            ex, ey = rng.uniform(-half_width, half_width, size=2)
+            lv = initial_level(sets, ref0, ex, ey, e_psi, velocity)
+            if lv > rho:
+                outside.append((float(ex), float(ey), lv, False))
     return inside + outside
 
 

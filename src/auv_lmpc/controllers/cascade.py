@@ -125,7 +125,8 @@ class CascadeController:
     The controller's ``sampling_period`` is the inner one, ``delta / inner_steps``, and
     its ``limits`` are the thrust limits per inner step. Steps where the outer LMPC ran
     carry its status, solve time and contraction margin; the other steps have status
-    ``law`` and no solve time. :meth:`run_summary` counts clipping of the inner loop.
+    ``law`` and no solve time. Every step records in ``extras["saturated"]`` whether the
+    inner loop's thrust was clipped (the ``saturated`` column of ``trajectory.csv``).
 
     Parameters
     ----------
@@ -160,7 +161,6 @@ class CascadeController:
         self._k = 0
         self._T_prev = np.zeros(inner.limits.size)
         self._nu_c = np.zeros(3)
-        self._inner_saturated = 0
         self._outer_clipped = 0
 
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
@@ -171,7 +171,6 @@ class CascadeController:
         self.inner.reset()
         self._k = 0
         self._T_prev = np.asarray(command0, dtype=float).copy()
-        self._inner_saturated = 0
         self._outer_clipped = 0
 
     def step(self, t: float, state: np.ndarray) -> ControlStep:
@@ -185,9 +184,8 @@ class CascadeController:
         self._k += 1
         out = self.inner.step(state[3:6], self._nu_c, self._T_prev)
         self._T_prev = out.thrust.copy()
-        self._inner_saturated += int(out.saturated)
         extras = {
-            "inner_saturated": float(out.saturated),
+            "saturated": float(out.saturated),
             "u_c": float(self._nu_c[0]),
             "r_c": float(self._nu_c[2]),
         }
@@ -206,9 +204,6 @@ class CascadeController:
         )
 
     def run_summary(self) -> dict[str, int]:
-        """Counts since :meth:`reset`: inner steps whose thrust was clipped, outer steps
-        whose candidate command was clipped."""
-        return {
-            "inner_saturated_steps": self._inner_saturated,
-            "candidate_clipped_steps": self._outer_clipped,
-        }
+        """Count since :meth:`reset` of outer steps whose candidate command was clipped
+        (clipping of the inner loop's thrust is recorded per step as ``saturated``)."""
+        return {"candidate_clipped_steps": self._outer_clipped}
