@@ -23,7 +23,7 @@ from auv_lmpc.simulation import SimulationResult  # noqa: E402
 TRANSIENT_S = 4.0
 """Length (s) of the initial transient shown in the trajectory figure's inset."""
 PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
-INPUT_UNITS = {"T": "N"}
+INPUT_UNITS = {"T": "N", "u": "m/s", "r": "rad/s"}
 
 
 def _colors(n: int, colors: Sequence[str] | None) -> list[str]:
