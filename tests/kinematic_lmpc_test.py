@@ -33,6 +33,17 @@ def test_kinematic_vehicle_tracks_below_one_centimetre(case):
     optimal = np.array([s is StepStatus.OPTIMAL for s in res.status])
     assert optimal.mean() > 0.9
     assert np.all(res.contraction_margin[optimal] >= -CONTRACTION_TOL)
+    # the built-in limits satisfy the bounded law's global bounds (docs/theory.md §6), so
+    # the candidate command never leaves the magnitude box
+    assert run.metrics["bounded_law_within_magnitude_limits"] is True
+    ref = res.reference
+    bounds = (
+        load_scenario(case)
+        .build_controller()
+        .law.command_bounds(np.abs(ref.nu_d[:, 0]).max(), np.abs(ref.nu_d[:, 2]).max())
+    )
+    assert np.all(bounds <= run.limits.magnitude)
+    assert run.metrics["bounded_law_speed_bound"] >= bounds[0] - 1e-9
     # the recorded V is the seed's eq. 14 at each sampling instant
     ctrl = load_scenario(case).build_controller()
     assert isinstance(ctrl, KinematicLMPC)

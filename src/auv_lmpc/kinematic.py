@@ -170,6 +170,20 @@ class KinematicLaw:
         g = self.gains
         return np.array([g.xi2, 0.5 * g.lambda1 * abs(v_d) + g.xi1])
 
+    def command_bounds(self, v_d_max: float, w_d_max: float) -> np.ndarray:
+        """Bounds on the candidate command ``|[v_h, w_h]|`` over a reference with
+        ``|v_d| <= v_d_max`` and ``|w_d| <= w_d_max``: ``[v_d_max + xi2,
+        w_d_max + lambda1 v_d_max / 2 + xi1]``. If the magnitude limits are at least these,
+        the magnitude clip never binds (the seed's global feasibility, docs/theory.md §6).
+
+        Examples
+        --------
+        >>> KinematicLaw().command_bounds(0.5, 0.2).round(3).tolist()
+        [1.3, 2.2]
+        """
+        g = self.gains
+        return np.array([v_d_max + g.xi2, w_d_max + 0.5 * g.lambda1 * v_d_max + g.xi1])
+
     def V_dot(self, x_e: np.ndarray, u_e: np.ndarray, v_d: float) -> float:
         """``V_dot(x_e, u_e)``, affine in ``u_e`` (the ``w`` terms cancel)."""
         lam = self.gains.lambda1

@@ -161,7 +161,6 @@ class CascadeController:
         self._k = 0
         self._T_prev = np.zeros(inner.limits.size)
         self._nu_c = np.zeros(3)
-        self._outer_clipped = 0
 
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
         """``command0`` is the thrust before ``t0``; the outer loop starts from the measured
@@ -171,7 +170,6 @@ class CascadeController:
         self.inner.reset()
         self._k = 0
         self._T_prev = np.asarray(command0, dtype=float).copy()
-        self._outer_clipped = 0
 
     def step(self, t: float, state: np.ndarray) -> ControlStep:
         """Run the outer loop if due, then the inner loop; return the thrust to hold."""
@@ -180,7 +178,6 @@ class CascadeController:
         if self._k % self.inner_steps == 0:
             outer_step = self.outer.step(t, state)
             self._nu_c = np.array([outer_step.command[0], 0.0, outer_step.command[1]])
-            self._outer_clipped += int(outer_step.extras.get("candidate_clipped", 0.0) > 0)
         self._k += 1
         out = self.inner.step(state[3:6], self._nu_c, self._T_prev)
         self._T_prev = out.thrust.copy()
@@ -203,7 +200,7 @@ class CascadeController:
             extras={**outer_step.extras, **extras},
         )
 
-    def run_summary(self) -> dict[str, int]:
-        """Count since :meth:`reset` of outer steps whose candidate command was clipped
-        (clipping of the inner loop's thrust is recorded per step as ``saturated``)."""
-        return {"candidate_clipped_steps": self._outer_clipped}
+    def run_summary(self) -> dict[str, int | float | bool]:
+        """The outer LMPC's run-level record (clipping of the inner loop's thrust is
+        recorded per step as ``saturated``)."""
+        return self.outer.run_summary()

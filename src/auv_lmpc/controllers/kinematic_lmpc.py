@@ -272,6 +272,7 @@ class KinematicLMPC:
         self._lam_x: np.ndarray | None = None
         self._prev = np.zeros(NU)
         self._clipped = 0
+        self._ref_max = np.zeros(2)
 
     @property
     def previous_command(self) -> np.ndarray:
@@ -283,10 +284,20 @@ class KinematicLMPC:
         self._w = self._lam_g = self._lam_x = None
         self._prev = np.asarray(command0, dtype=float).reshape(-1)[:NU].copy()
         self._clipped = 0
+        self._ref_max = np.zeros(2)
 
-    def run_summary(self) -> dict[str, int]:
-        """Count since :meth:`reset` of steps whose candidate command had to be clipped."""
-        return {"candidate_clipped_steps": self._clipped}
+    def run_summary(self) -> dict[str, int | float | bool]:
+        """Run-level record since :meth:`reset`: steps whose candidate command had to be
+        clipped, and whether the bounded law's global bounds over the reference seen
+        (``sup |v_d|``, ``sup |w_d|`` over every horizon) fit inside the magnitude limits,
+        the hypothesis under which the magnitude clip can never bind."""
+        bounds = self.law.command_bounds(*self._ref_max)
+        return {
+            "candidate_clipped_steps": self._clipped,
+            "bounded_law_speed_bound": float(bounds[0]),
+            "bounded_law_yaw_rate_bound": float(bounds[1]),
+            "bounded_law_within_magnitude_limits": bool(np.all(bounds <= self.limits.magnitude)),
+        }
 
     def step(self, t: float, state: np.ndarray) -> ControlStep:
         """Solve at ``(t, state)``; only the pose ``state[:3]`` is used."""
@@ -296,6 +307,7 @@ class KinematicLMPC:
         eta_d = ref.eta_d.copy()
         eta_d[:, 2] += 2 * np.pi * np.round((eta[2] - eta_d[0, 2]) / (2 * np.pi))
         v_d, w_d = ref.nu_d[:, 0], ref.nu_d[:, 2]
+        self._ref_max = np.maximum(self._ref_max, [np.abs(v_d).max(), np.abs(w_d).max()])
 
         aux = self.law.evaluate(tracking_error(eta, eta_d[0]), v_d=v_d[0], w_d=w_d[0])
         U_h = self.limits.project(aux.command, self._prev)
