@@ -30,3 +30,14 @@ def test_rejects_bad_limits():
         InputLimits(np.array([0.0]), np.array([1.0]))
     with pytest.raises(ValueError, match="step"):
         InputLimits(np.array([1.0]), np.array([np.nan]))
+
+
+def test_non_finite_values_are_replaced_and_flagged():
+    lim = InputLimits(np.full(2, 1.0), np.full(2, 0.5))
+    prev = np.array([0.8, -0.2])
+    u, changed = lim.clip(np.array([np.nan, np.inf]), prev)
+    assert changed
+    assert lim.admissible(u, prev, tol=0.0)
+    np.testing.assert_allclose(u, [0.8, -0.2])
+    u, changed = lim.clip(np.array([0.9, -0.1]), prev)
+    assert not changed

@@ -100,3 +100,31 @@ def test_answer_violating_contraction_is_rejected(falcon):
     step = ctrl.step(0.0, sc.initial_state.state)
     assert step.status is StepStatus.FALLBACK_INFEASIBLE
     assert ctrl.limits.admissible(step.command, np.zeros(4), tol=0.0)
+
+
+def test_simulator_refuses_an_inadmissible_command(falcon):
+    """The controller interface promises admissible inputs; the simulator checks it."""
+    from auv_lmpc.controllers.base import ControlStep
+    from auv_lmpc.limits import InputLimits
+    from auv_lmpc.reference import Reference
+    from auv_lmpc.simulation import ControllerContractError
+
+    class Broken:
+        name = "broken"
+        sampling_period = 0.2
+        limits = InputLimits(np.full(4, 500.0), np.full(4, 200.0))
+
+        def reset(self, t0, state0, command0):
+            pass
+
+        def step(self, t, state):
+            return ControlStep(command=np.array([0.0, 0.0, 0.0, 250.0]), status=StepStatus.LAW)
+
+    with pytest.raises(ControllerContractError, match="outside its own limits"):
+        simulate(
+            DynamicPlant(falcon),
+            Broken(),
+            Reference("0.5*t", "0*t+0.1*t"),
+            state0=np.zeros(6),
+            duration=1.0,
+        )

@@ -139,5 +139,4 @@ def auxiliary_thrust(
         Whether the clipping changed the allocated thrust.
     """
     T_raw = params.B_pinv @ np.asarray(tau_h, dtype=float)
-    T_h = limits.project(T_raw, previous)
-    return T_h, bool(np.any(np.abs(T_h - T_raw) > 1e-9))
+    return limits.clip(T_raw, previous)

@@ -56,9 +56,33 @@ class InputLimits:
         return lo, hi
 
     def project(self, value: np.ndarray, previous: np.ndarray) -> np.ndarray:
-        """Clip ``value`` to :meth:`box` ``(previous)``."""
+        """Clip ``value`` to :meth:`box` ``(previous)``.
+
+        A non-finite component (a law that produced ``nan``) is replaced by the previous
+        input, clipped: the result is always admissible. Callers that must record
+        clipping compare the result with ``value`` (``nan != anything``, so it counts).
+        """
         lo, hi = self.box(previous)
-        return np.clip(np.asarray(value, dtype=float), lo, hi)
+        value = np.asarray(value, dtype=float)
+        prev = np.broadcast_to(np.asarray(previous, dtype=float), value.shape)
+        return np.clip(np.where(np.isfinite(value), value, prev), lo, hi)
+
+    def clip(
+        self, value: np.ndarray, previous: np.ndarray, tol: float = 1e-9
+    ) -> tuple[np.ndarray, bool]:
+        """:meth:`project` and whether it changed ``value`` by more than ``tol``
+        (a non-finite ``value`` always counts as changed).
+
+        Examples
+        --------
+        >>> lim = InputLimits(np.array([1.0, 1.0]), np.array([0.5, 0.5]))
+        >>> u, changed = lim.clip(np.array([0.2, np.nan]), np.zeros(2))
+        >>> u.tolist(), changed
+        ([0.2, 0.0], True)
+        """
+        projected = self.project(value, previous)
+        changed = not bool(np.all(np.abs(projected - np.asarray(value, dtype=float)) <= tol))
+        return projected, changed
 
     def admissible(self, value: np.ndarray, previous: np.ndarray, tol: float = 1e-9) -> bool:
         """Whether ``value`` satisfies both limits (with absolute tolerance ``tol``)."""

@@ -16,6 +16,13 @@ from auv_lmpc.controllers.base import Controller, StepStatus
 from auv_lmpc.plant import Plant, integrate_hold
 from auv_lmpc.reference import Reference, ReferenceSample
 
+ADMISSIBLE_TOL = 1e-9
+"""Tolerance with which the simulator checks every command against its limits."""
+
+
+class ControllerContractError(RuntimeError):
+    """A controller broke the interface's promise: a non-finite or inadmissible input."""
+
 
 @dataclass(frozen=True)
 class MeasurementNoise:
@@ -152,6 +159,12 @@ def simulate(
             measured[k] = measure(state)
         step = controller.step(float(t[k]), measured[k])
         cmd = np.asarray(step.command, dtype=float)
+        previous = commands[k - 1] if k > 0 else cmd0
+        if not controller.limits.admissible(cmd, previous, tol=ADMISSIBLE_TOL):
+            raise ControllerContractError(
+                f"controller {controller.name!r} returned {cmd.tolist()} at t = {t[k]:g} s, "
+                "outside its own limits (or not finite); nothing was applied"
+            )
         commands[k] = cmd
         force = plant.generalised_force(cmd)
         if force is not None:

@@ -112,8 +112,7 @@ class VelocityController:
         feedforward = np.asarray(coriolis_damping_force(self.params, nu_c), dtype=float)
         tau = feedforward + self.params.M @ (self._Kp * e + self._Ki * z_next)
         T_raw = self.params.B_pinv @ tau
-        T = self.limits.project(T_raw, T_prev)
-        saturated = bool(np.any(np.abs(T - T_raw) > 1e-9))
+        T, saturated = self.limits.clip(T_raw, T_prev)
         if not saturated:
             self._z = z_next
         return VelocityOutput(thrust=T, tau_demand=tau, saturated=saturated)

@@ -310,8 +310,7 @@ class KinematicLMPC:
         self._ref_max = np.maximum(self._ref_max, [np.abs(v_d).max(), np.abs(w_d).max()])
 
         aux = self.law.evaluate(tracking_error(eta, eta_d[0]), v_d=v_d[0], w_d=w_d[0])
-        U_h = self.limits.project(aux.command, self._prev)
-        clipped = bool(np.any(np.abs(U_h - aux.command) > 1e-12))
+        U_h, clipped = self.limits.clip(aux.command, self._prev, tol=1e-12)
         self._clipped += int(clipped)
         scale = float(np.linalg.norm(aux.gradient))
         c = aux.gradient / scale if scale > 1e-12 else np.zeros(NU)

@@ -143,8 +143,7 @@ class PIDController:
         """Compute, allocate and clip the PID force; update the integrator."""
         tau, e = self._force_and_error(t, state)
         T_raw = self.params.B_pinv @ tau
-        T = self.limits.project(T_raw, self._T_prev)
-        saturated = bool(np.any(np.abs(T - T_raw) > 1e-9))
+        T, saturated = self.limits.clip(T_raw, self._T_prev)
         if not saturated:  # conditional integration (anti-windup)
             self._z = np.clip(self._z + e * self.sampling_period, -self._z_max, self._z_max)
         self._T_prev = T.copy()
