@@ -1,0 +1,320 @@
+"""What every solver mode of the dynamic LMPC shares (seed eq. 9).
+
+At each sampling instant ``t_k`` with measured state ``x_k`` and previous thrust
+``T_{k-1}`` the LMPC
+
+1. evaluates the backstepping law ``tau_h(x_k)`` and the Lyapunov data ``sigma``;
+2. forms the admissible auxiliary thrust ``T_h = clip(B^+ tau_h)`` to the thrust box
+   intersected with the rate box around ``T_{k-1}``;
+3. solves the OCP (:mod:`auv_lmpc.controllers.ocp`) with the contraction constraint
+   ``c^T T_0 <= c^T T_h``, ``c = B^T sigma / |B^T sigma|`` — ``T_i = T_h`` is always
+   feasible (recursive feasibility by construction, ``docs/theory.md``);
+4. checks the answer (limits and contraction within tolerance) and applies ``T_0``
+   projected exactly onto the limits, or applies ``T_h`` and records a fallback.
+
+Steps 1, 2 and 4, the reference window, the warm start and the first guess live here
+in :class:`LMPCBase`; a solver mode implements only :meth:`LMPCBase._solve` (step 3):
+IPOPT in :class:`~auv_lmpc.controllers.lmpc.DynamicLMPC`, real-time iterations and SQP in
+:class:`~auv_lmpc.controllers.rti.RealTimeLMPC`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from auv_lmpc.backstepping import BacksteppingLaw, BacksteppingOutput, auxiliary_thrust
+from auv_lmpc.controllers.base import ControlStep, StepStatus
+from auv_lmpc.controllers.ocp import NX, OCPWeights, TrackingOCP
+from auv_lmpc.limits import InputLimits
+from auv_lmpc.reference import Reference, ReferenceSample
+from auv_lmpc.vehicle import VehicleParams
+
+CONTRACTION_TOL = 1e-4
+"""Tolerance (N) on the normalised contraction constraint ``c^T T_0 <= d`` when checking a
+solver's answer."""
+LIMIT_TOL = 1e-4
+"""Absolute tolerance (N) on thrust and rate limits when checking a solver's answer; an
+accepted answer is then projected exactly onto the limits."""
+
+
+@dataclass(frozen=True)
+class StepProblem:
+    """The data of one sampling instant's OCP (steps 1–2 above).
+
+    Attributes
+    ----------
+    state : measured state ``x_k``
+    ref : the reference over the horizon (``N + 1`` samples)
+    aux : the backstepping law and Lyapunov data at ``x_k``
+    T_h : admissible auxiliary thrust (N)
+    c, d : the normalised contraction row ``c^T T_0 <= d``
+    p : the OCP parameter vector
+    """
+
+    state: np.ndarray
+    ref: ReferenceSample
+    aux: BacksteppingOutput
+    T_h: np.ndarray
+    c: np.ndarray
+    d: float
+    p: np.ndarray
+
+
+@dataclass(frozen=True)
+class SolveOutcome:
+    """What a solver mode returns for one OCP.
+
+    Attributes
+    ----------
+    w : the decision vector, or ``None`` if the solver failed
+    success : whether the solver reported success
+    message : its status text
+    iterations : iterations (IPOPT iterations, or QP solves for SQP/RTI)
+    solver_time_s : the solver's own wall time (s)
+    """
+
+    w: np.ndarray | None
+    success: bool
+    message: str
+    iterations: int
+    solver_time_s: float
+
+
+class ReferenceWindow:
+    """The reference sampled on the controller's grid, evaluated once and sliced per step.
+
+    ``window(t)`` returns the ``N + 1`` samples at ``t + i delta``. Instants on the grid
+    ``k delta`` are served from a table extended in doubling chunks; others are evaluated
+    directly.
+    """
+
+    def __init__(self, reference: Reference, sampling_period: float, horizon: int) -> None:
+        self.reference = reference
+        self.delta = float(sampling_period)
+        self.N = int(horizon)
+        self._table: ReferenceSample | None = None
+        self._state = np.zeros((0, NX))
+        self._size = 0
+
+    def _extend(self, k_needed: int) -> None:
+        size = max(256, 2 * self._size)
+        while size <= k_needed:
+            size *= 2
+        self._table = self.reference.evaluate(self.delta * np.arange(size))
+        self._state = self._table.state
+        self._size = size
+
+    def window(self, t: float) -> tuple[ReferenceSample, np.ndarray]:
+        """Reference samples over the horizon from ``t`` and their stacked state (a copy)."""
+        k = int(round(t / self.delta))
+        if abs(t - k * self.delta) > 1e-9 * max(1.0, abs(t)) or k < 0:
+            ref = self.reference.evaluate(t + self.delta * np.arange(self.N + 1))
+            return ref, ref.state
+        if k + self.N + 1 > self._size:
+            self._extend(k + self.N + 1)
+        tab = self._table
+        if tab is None:  # pragma: no cover - _extend always sets it
+            raise RuntimeError("reference table missing")
+        sl = slice(k, k + self.N + 1)
+        ref = ReferenceSample(tab.t[sl], tab.eta_d[sl], tab.nu_d[sl], tab.eta_d_dot[sl],
+                              tab.eta_d_ddot[sl], tab.nu_d_dot[sl])
+        return ref, self._state[sl].copy()
+
+
+def shift_function(ocp: TrackingOCP) -> ca.Function:
+    """``w_guess = shift(w_prev, x0)``: the previous solution moved one sample ahead.
+
+    ``X = [x0, X_2, ..., X_N, F(X_N, T_{N-1})]``, ``T = [T_1, ..., T_{N-1}, T_{N-1}]``
+    (one CasADi call instead of unpacking in Python).
+    """
+    w = ca.SX.sym("w_prev", ocp.n_w)
+    x0 = ca.SX.sym("x0", NX)
+    X = [w[idx] for idx in ocp._x_index]
+    U = [w[idx] for idx in ocp._u_index]
+    X_new = [x0, *X[2:], ocp.F(X[-1], U[-1])]
+    U_new = [*U[1:], U[-1]]
+    parts: list[ca.SX] = []
+    for i in range(ocp.N):
+        parts += [X_new[i], U_new[i]]
+    parts.append(X_new[ocp.N])
+    return ca.Function("shift", [w, x0], [ca.vertcat(*parts)]).expand()
+
+
+class LMPCBase:
+    """Shared machinery of the LMPC solver modes; subclasses implement :meth:`_solve`.
+
+    Parameters
+    ----------
+    params
+        Nominal vehicle parameters (predictor model).
+    reference
+        The reference trajectory.
+    law
+        The auxiliary Lyapunov-based law ``h`` (backstepping).
+    sampling_period
+        ``delta`` (s).
+    horizon
+        ``N`` (steps).
+    weights
+        Cost weights ``Q``, ``R``, ``P``.
+    limits
+        Thrust limits: magnitude (N) and per-sample step (N).
+    contraction
+        Impose the contraction constraint (LMPC). ``False`` gives the plain NMPC baseline.
+    rk4_substeps
+        RK4 steps per shooting interval of the predictor.
+    name
+        Label used in results.
+    """
+
+    def __init__(
+        self,
+        params: VehicleParams,
+        reference: Reference,
+        law: BacksteppingLaw,
+        *,
+        sampling_period: float,
+        horizon: int,
+        weights: OCPWeights,
+        limits: InputLimits,
+        contraction: bool = True,
+        rk4_substeps: int = 1,
+        name: str = "lmpc",
+    ) -> None:
+        self.name = name
+        self.params = params
+        self.reference = reference
+        self.law = law
+        self.sampling_period = float(sampling_period)
+        self.limits = limits
+        self.contraction = contraction
+        self.ocp = TrackingOCP(
+            params,
+            horizon=horizon,
+            sampling_period=sampling_period,
+            weights=weights,
+            limits=limits,
+            contraction=contraction,
+            rk4_substeps=rk4_substeps,
+        )
+        self._window = ReferenceWindow(reference, sampling_period, horizon)
+        self._shift = shift_function(self.ocp)
+        self._B_T = np.ascontiguousarray(params.B.T)
+        self._w: np.ndarray | None = None
+        self._T_prev = np.zeros(params.n_thrusters)
+
+    # ------------------------------------------------------------------ interface
+    def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
+        """Forget the warm start; ``command0`` is the thrust applied before ``t0``."""
+        self._w = None
+        self._T_prev = np.asarray(command0, dtype=float).copy()
+        self._forget()
+
+    def step(self, t: float, state: np.ndarray) -> ControlStep:
+        """Solve the LMPC at ``(t, state)`` and return the thrust to hold."""
+        problem = self.prepare(t, state)
+        tic = time.perf_counter()
+        outcome = self._solve(problem)
+        solve_time = time.perf_counter() - tic
+        return self._finish(problem, outcome, solve_time)
+
+    # ------------------------------------------------------------------ steps 1-2, 4
+    def prepare(self, t: float, state: np.ndarray) -> StepProblem:
+        """Reference window, auxiliary thrust, contraction row and parameter vector."""
+        state = np.asarray(state, dtype=float)
+        ref, x_ref = self._window.window(t)
+        # Bring the reference heading within pi of the vehicle's (the error is wrapped).
+        x_ref[:, 2] += 2 * np.pi * np.round((state[2] - x_ref[0, 2]) / (2 * np.pi))
+        aux = self.law.evaluate(state, ref, 0)
+        T_h, _ = auxiliary_thrust(self.params, aux.tau, self._T_prev, self.limits)
+        c_raw = self._B_T @ aux.sigma
+        scale = float(np.sqrt(c_raw @ c_raw))
+        c = c_raw / scale if scale > 1e-12 else np.zeros_like(c_raw)
+        d = float(c @ T_h)
+        p = self.ocp.parameters(state, self._T_prev, x_ref, c, d)
+        return StepProblem(state, ref, aux, T_h, c, d, p)
+
+    def _finish(self, problem: StepProblem, outcome: SolveOutcome, solve_time: float
+                ) -> ControlStep:
+        """Check the answer, apply ``T_0`` or fall back to ``T_h``, and record the step."""
+        T_apply, status = self.check(problem, outcome)
+        if status is StepStatus.OPTIMAL:
+            self._w = outcome.w
+        else:
+            self._w = None
+            self._forget()
+        c = problem.c
+        # Normalised margin (N): (c / |c|)^T (T_h - T) = (V_dot(h) - V_dot(T)) / |B^T sigma|.
+        margin = float(c @ (problem.T_h - T_apply))
+        self._T_prev = T_apply
+        return ControlStep(
+            command=T_apply,
+            status=status,
+            solve_time_s=solve_time,
+            iterations=outcome.iterations,
+            contraction_margin=margin,
+            solver_message=outcome.message,
+            extras={"V": problem.aux.V, "solver_time_s": outcome.solver_time_s},
+        )
+
+    def check(self, problem: StepProblem, outcome: SolveOutcome
+              ) -> tuple[np.ndarray, StepStatus]:
+        """The thrust to apply and how it was obtained (step 4).
+
+        An answer is accepted only if the solver succeeded, it is finite, its first move
+        is within the limits (``LIMIT_TOL``) and satisfies the contraction constraint
+        (``CONTRACTION_TOL``); it is then projected exactly onto the limits. Otherwise
+        the admissible auxiliary thrust ``T_h`` is returned.
+        """
+        w = outcome.w
+        if not outcome.success or w is None or not np.all(np.isfinite(w)):
+            return problem.T_h, StepStatus.FALLBACK_SOLVER
+        T0 = w[self.ocp._u_index[0]]
+        ok_limits = self.limits.admissible(T0, self._T_prev, tol=LIMIT_TOL)
+        ok_contraction = (not self.contraction) or float(problem.c @ T0) <= (
+            problem.d + CONTRACTION_TOL
+        )
+        if ok_limits and ok_contraction:
+            return self.limits.project(T0, self._T_prev), StepStatus.OPTIMAL
+        return problem.T_h, StepStatus.FALLBACK_INFEASIBLE
+
+    # ------------------------------------------------------------------ step 3
+    def _solve(self, problem: StepProblem) -> SolveOutcome:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _forget(self) -> None:
+        """Drop solver-specific warm-start data (multipliers etc.)."""
+
+    # ------------------------------------------------------------------ warm start
+    def initial_guess(self, problem: StepProblem) -> np.ndarray:
+        """The shifted previous solution, or the auxiliary-law rollout if there is none."""
+        if self._w is not None:
+            return self._shift(self._w, problem.state).full().reshape(-1)
+        return self.ocp.pack(*self.auxiliary_rollout(problem.state, problem.ref, problem.T_h))
+
+    def auxiliary_rollout(
+        self, state: np.ndarray, ref: ReferenceSample, T_h: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Roll the predictor out under the admissible auxiliary law over the horizon.
+
+        The first move is ``T_h``; later moves re-evaluate ``h`` on the predicted state
+        and clip to the limits around the previous move, so the sequence is feasible.
+        """
+        ocp = self.ocp
+        X = np.empty((ocp.N + 1, NX))
+        U = np.empty((ocp.N, self.params.n_thrusters))
+        X[0] = state
+        prev = T_h
+        for i in range(ocp.N):
+            if i == 0:
+                U[0] = T_h
+            else:
+                aux = self.law.evaluate(X[i], ref, i)
+                U[i], _ = auxiliary_thrust(self.params, aux.tau, prev, self.limits)
+            prev = U[i]
+            X[i + 1] = ocp.F(X[i], U[i]).full().reshape(-1)
+        return X, U

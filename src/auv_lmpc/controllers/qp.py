@@ -1,0 +1,392 @@
+"""The quadratic subproblem of the tracking OCP, for real-time iterations and SQP.
+
+The cost (9a) is a weighted sum of squares that is *quadratic* in the decision vector, so
+its Gauss–Newton Hessian is exact and constant; the only nonlinearity is the RK4
+dynamics (9b). Linearising them at a guess ``(X̄, T̄)``,
+
+    X_{i+1} = A_i X_i + B_i T_i + (F(X̄_i, T̄_i) - A_i X̄_i - B_i T̄_i),
+    A_i = dF/dX (X̄_i, T̄_i),  B_i = dF/dT (X̄_i, T̄_i),
+
+gives a convex QP in the *absolute* variables (not the step) whose thrust bounds (9d),
+rate rows (9e) and contraction row (9f) are the OCP's own: an answer the QP solver
+returns satisfies the limits up to its tolerance, wherever the linearisation point.
+Three layouts of the same QP (``docs/performance.md`` has the measurements):
+
+:class:`CondensedQP` (``"daqp"``, ``"qpoases"``; the default for short horizons)
+    States eliminated, ``X = S T + s``; variables ``T_0..T_{N-1}`` only; dense.
+    Active-set solvers hot-start from the previous active set. Condensing costs
+    ``O(N^2)`` to ``O(N^3)``.
+:class:`StageQP` (``"hpipm"``; the default for long horizons)
+    HPIPM's stage-wise layout (Riccati recursion, linear in ``N``). The rate rows
+    ``T_i - T_{i-1}`` couple two stages, so stage ``i`` carries a copy ``P_i = T_{i-1}``
+    of the previous thrust as an extra state (``P_{i+1} = T_i``); ``X_0 = x0`` is
+    eliminated; the first move's rate limit is merged into its bounds. Stage sizes
+    ``nx = [0, 10, ..., 10, 6]``, ``nu = [4, ..., 4, 0]``, ``ng = [1, 4, ..., 4, 0]``.
+:class:`SparseQP` (``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"qpoases-sparse"``)
+    The multiple-shooting QP straight from :meth:`TrackingOCP.nlp` (same ``w``, ``g``,
+    ``lbg``/``ubg``, ``lbx``/``ubx``), linearised, for general sparse solvers.
+
+Each is built once into a single CasADi function ``w_new = iterate(w̄, p)`` (QP data,
+conic solve and the map back to the OCP's ``w``), so a real-time iteration costs one
+call from Python.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from auv_lmpc.controllers.ocp import NX, TrackingOCP
+
+CONDENSED_SOLVERS = ("daqp", "qpoases")
+STAGE_SOLVERS = ("hpipm",)
+SPARSE_SOLVERS = ("osqp", "qrqp", "proxqp", "qpoases-sparse")
+QP_SOLVERS = CONDENSED_SOLVERS + STAGE_SOLVERS + SPARSE_SOLVERS
+"""Every accepted ``qp_solver`` name."""
+AUTO_CONDENSED_MAX_HORIZON = 20
+"""``qp_solver = "auto"`` condenses (DAQP) up to this horizon, uses HPIPM beyond."""
+
+DEFAULT_QP_OPTIONS: dict[str, dict[str, Any]] = {
+    "hpipm": {"hpipm": {"mode": "speed", "iter_max": 100, "res_g_max": 1e-3,
+                        "res_b_max": 1e-8, "res_d_max": 1e-8, "res_m_max": 1e-6}},
+    "qpoases": {"printLevel": "none", "sparse": False},
+    "qpoases-sparse": {"printLevel": "none", "sparse": True},
+    "daqp": {},
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000,
+                      "polish": True}},
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "proxqp": {"proxqp": {"eps_abs": 1e-8}},
+}
+"""Per-solver defaults, merged under the caller's ``qp_options``."""
+
+
+class QPSolveError(RuntimeError):
+    """The QP solver failed or returned a non-finite answer."""
+
+
+def resolve_qp_solver(name: str, horizon: int) -> str:
+    """The concrete solver for ``name`` (``"auto"`` picks by horizon)."""
+    if name == "auto":
+        return "daqp" if horizon <= AUTO_CONDENSED_MAX_HORIZON else "hpipm"
+    if name not in QP_SOLVERS:
+        raise ValueError(f"unknown QP solver {name!r}; use auto or one of {', '.join(QP_SOLVERS)}")
+    return name
+
+
+def _conic(name: str, H: ca.Sparsity, A: ca.Sparsity, options: dict[str, Any]) -> ca.Function:
+    plugin = name.removesuffix("-sparse")
+    opts = {**DEFAULT_QP_OPTIONS.get(name, {}), **options}
+    opts["error_on_fail"] = True  # a failed solve raises from the enclosing function
+    return ca.conic(f"lmpc_qp_{plugin}", plugin, {"h": H, "a": A}, opts)
+
+
+class _OCPPieces:
+    """Symbolic pieces every layout needs: parameters split, linearised stages."""
+
+    def __init__(self, ocp: TrackingOCP) -> None:
+        N, nu = ocp.N, ocp.nu
+        self.p = p = ca.SX.sym("p", ocp.p.shape)
+        self.x0 = p[:NX]
+        self.T_prev = p[NX:NX + nu]
+        k = NX + nu + NX * (N + 1)
+        self.ref = ca.reshape(p[NX + nu:k], NX, N + 1)
+        self.c = p[k:k + nu]
+        self.d = p[-1]
+        self.w_bar = w_bar = ca.SX.sym("w_bar", ocp.n_w)
+        x = ca.SX.sym("x", NX)
+        T = ca.SX.sym("T", nu)
+        Fx = ocp.F(x, T)
+        J = ca.jacobian(Fx, ca.vertcat(x, T))
+        lin = ca.Function("lin", [x, T], [Fx, J[:, :NX], J[:, NX:]]).expand()
+        self.A: list[ca.SX] = []
+        self.B: list[ca.SX] = []
+        self.r: list[ca.SX] = []  # X_{k+1} = A_k X_k + B_k T_k + r_k (r_0 absorbs X_0 = x0)
+        for i in range(N):
+            Xb = self.x0 if i == 0 else w_bar[ocp._x_index[i]]
+            Ub = w_bar[ocp._u_index[i]]
+            F_bar, Ak, Bk = lin(Xb, Ub)
+            self.A.append(Ak)
+            self.B.append(Bk)
+            self.r.append(F_bar - Bk @ Ub - (0 if i == 0 else Ak @ Xb))
+        Qd, Rd, Pd = (np.asarray(v, dtype=float) for v in
+                      (ocp.weights.Q, ocp.weights.R, ocp.weights.P))
+        self.Q, self.R, self.P = Qd, Rd, Pd
+        self.T_max = ocp.limits.magnitude
+        self.dT = ocp.limits.step
+        self.first_lb = ca.fmax(-self.T_max, self.T_prev - self.dT)
+        self.first_ub = ca.fmin(self.T_max, self.T_prev + self.dT)
+
+
+class QPIteration:
+    """``iterate(w̄, p)``: one Gauss–Newton SQP step of the OCP, as a CasADi function.
+
+    Subclasses build the QP data and the map back to ``w``; this class wraps the call.
+    """
+
+    solver_name: str
+    iterate: ca.Function
+    n_z: int
+
+    def __call__(self, w_bar: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The QP answer in the OCP's layout.
+
+        Raises
+        ------
+        QPSolveError
+            If the QP solver fails or the answer is not finite.
+        """
+        try:
+            if self._split is None:
+                w = self.iterate(w_bar, p)
+            else:
+                data, conic, build_w = self._split
+                outs = data(w_bar, p)
+                z = conic(h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4],
+                          lbx=outs[5], ubx=outs[6])["x"]
+                w = build_w(z, w_bar, p, outs)
+        except RuntimeError as exc:
+            raise QPSolveError(f"{self.solver_name}: {str(exc).splitlines()[0][:200]}") from None
+        out = np.asarray(w.full() if isinstance(w, ca.DM) else w, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(out)):
+            raise QPSolveError(f"{self.solver_name}: non-finite answer")
+        return out
+
+    def _wrap(self, data: ca.Function, build_w: Any, conic: ca.Function, ocp: TrackingOCP,
+              compile_data: bool, fused: bool = True) -> None:
+        if compile_data:
+            data = compiled(data)
+        self.data = data
+        self._split: tuple[ca.Function, ca.Function, Any] | None = None
+        if not fused:  # HPIPM's interface crashes when embedded in an MX function
+            self._split = (data, conic, build_w)
+            return
+        wb = ca.MX.sym("w_bar", ocp.n_w)
+        pp = ca.MX.sym("p", ocp.p.shape)
+        outs = data(wb, pp)
+        sol = conic(h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4], lbx=outs[5],
+                    ubx=outs[6])
+        self.iterate = ca.Function(f"iterate_{self.solver_name}", [wb, pp],
+                                   [build_w(sol["x"], wb, pp, outs)])
+
+
+class CondensedQP(QPIteration):
+    """The condensed QP (states eliminated); see the module docstring."""
+
+    def __init__(self, ocp: TrackingOCP, solver: str = "qpoases",
+                 options: dict[str, Any] | None = None, compile_data: bool = False) -> None:
+        self.solver_name = solver
+        N, nu = ocp.N, ocp.nu
+        pc = _OCPPieces(ocp)
+        n_u = N * nu
+        S = ca.SX(NX, n_u)  # X_{k} = S_k U + s_k
+        s: ca.SX = pc.x0
+        S_list, s_list = [], []
+        for k in range(N):
+            S = pc.A[k] @ S if k > 0 else S
+            S[:, k * nu:(k + 1) * nu] = pc.B[k]
+            s = pc.r[k] if k == 0 else pc.A[k] @ s + pc.r[k]
+            S_list.append(S)
+            s_list.append(s)
+        H = ca.SX(ca.diag(ca.DM(np.tile(2 * pc.R, N))))
+        q = ca.SX.zeros(n_u)
+        for k in range(1, N + 1):
+            W = pc.P if k == N else pc.Q
+            Sk, sk = S_list[k - 1], s_list[k - 1]
+            WS = ca.DM(np.diag(2 * W)) @ Sk
+            H += Sk.T @ WS
+            q += WS.T @ (sk - pc.ref[:, k])
+        rows: list[ca.SX] = []
+        lba: list[ca.SX] = []
+        uba: list[ca.SX] = []
+        for k in range(1, N):  # -dT <= T_k - T_{k-1} <= dT   (9e)
+            D = ca.DM.zeros(nu, n_u)
+            D[:, k * nu:(k + 1) * nu] = ca.DM.eye(nu)
+            D[:, (k - 1) * nu:k * nu] = -ca.DM.eye(nu)
+            rows.append(ca.SX(D))
+            lba.append(ca.SX(-pc.dT))
+            uba.append(ca.SX(pc.dT))
+        if ocp.contraction:  # c^T T_0 <= d   (9f)
+            crow = ca.SX(1, n_u)
+            crow[0, :nu] = pc.c.T
+            rows.append(crow)
+            lba.append(ca.SX(-np.inf))
+            uba.append(pc.d)
+        A = ca.vertcat(*rows) if rows else ca.SX(0, n_u)
+        lbA = ca.vertcat(*lba) if lba else ca.SX(0, 1)
+        ubA = ca.vertcat(*uba) if uba else ca.SX(0, 1)
+        lbu = ca.vertcat(pc.first_lb, ca.DM(np.tile(-pc.T_max, N - 1)))
+        ubu = ca.vertcat(pc.first_ub, ca.DM(np.tile(pc.T_max, N - 1)))
+        Sall = ca.vertcat(*S_list)
+        sall = ca.vertcat(*s_list)
+        data = ca.Function("condensed_qp_data", [pc.w_bar, pc.p],
+                           [ca.densify(H), q, ca.densify(A), lbA, ubA, lbu, ubu, Sall, sall]
+                           ).expand()
+        conic = _conic(solver, ca.Sparsity.dense(n_u, n_u), ca.Sparsity.dense(A.shape[0], n_u),
+                       options or {})
+        self.n_z = n_u
+
+        def build_w(U: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
+            X = ca.reshape(outs[7] @ U + outs[8], NX, N)
+            Um = ca.reshape(U, nu, N)
+            parts: list[ca.MX] = [pp[:NX]]
+            for k in range(N):
+                parts += [Um[:, k], X[:, k]]
+            return ca.vertcat(*parts)
+
+        self._wrap(data, build_w, conic, ocp, compile_data)
+
+
+class StageQP(QPIteration):
+    """The stage-wise QP for HPIPM; see the module docstring."""
+
+    def __init__(self, ocp: TrackingOCP, solver: str = "hpipm",
+                 options: dict[str, Any] | None = None, compile_data: bool = False) -> None:
+        self.solver_name = solver
+        N, nu = ocp.N, ocp.nu
+        pc = _OCPPieces(ocp)
+        # z = [T_0 | X_1 P_1 T_1 | ... | X_{N-1} P_{N-1} T_{N-1} | X_N]
+        nxs = [0] + [NX + nu] * (N - 1) + [NX]
+        nus = [nu] * N + [0]
+        ngs = [1 if ocp.contraction else 0] + [nu] * (N - 1) + [0]
+        offsets = np.cumsum([0] + [a + b for a, b in zip(nxs, nus, strict=True)])
+        n_z = int(offsets[-1])
+        x_of = [int(offsets[k]) for k in range(N + 1)]
+        u_of = [int(offsets[k]) + nxs[k] for k in range(N + 1)]
+        h_diag = np.zeros(n_z)
+        q = ca.SX.zeros(n_z)
+        for k in range(N + 1):
+            if k >= 1:
+                W = pc.P if k == N else pc.Q
+                h_diag[x_of[k]:x_of[k] + NX] = 2 * W
+                q[x_of[k]:x_of[k] + NX] = -2 * W * pc.ref[:, k]
+            if k < N:
+                h_diag[u_of[k]:u_of[k] + nu] = 2 * pc.R
+        H = ca.SX(ca.DM(ca.Sparsity.diag(n_z), h_diag))
+        n_a = sum(nxs[1:]) + sum(ngs)
+        A = ca.SX(n_a, n_z)
+        lba = ca.SX.zeros(n_a)
+        uba = ca.SX.zeros(n_a)
+        lbz = ca.SX(ca.DM.inf(n_z) * -1)
+        ubz = ca.SX(ca.DM.inf(n_z))
+        row = 0
+        eye_x, eye_u = ca.DM.eye(NX), ca.DM.eye(nu)
+        for k in range(N):  # HPIPM's row order: dynamics of stage k, then its rows
+            nxt = x_of[k + 1]
+            A[row:row + NX, u_of[k]:u_of[k] + nu] = pc.B[k]
+            if k >= 1:
+                A[row:row + NX, x_of[k]:x_of[k] + NX] = pc.A[k]
+            A[row:row + NX, nxt:nxt + NX] = -eye_x
+            lba[row:row + NX] = -pc.r[k]
+            uba[row:row + NX] = -pc.r[k]
+            row += NX
+            if k + 1 < N:  # P_{k+1} = T_k
+                A[row:row + nu, u_of[k]:u_of[k] + nu] = eye_u
+                A[row:row + nu, nxt + NX:nxt + NX + nu] = -eye_u
+                row += nu
+            if k == 0 and ocp.contraction:  # c^T T_0 <= d   (9f)
+                A[row, u_of[0]:u_of[0] + nu] = pc.c.T
+                lba[row] = -np.inf
+                uba[row] = pc.d
+                row += 1
+            if k >= 1:  # -dT <= T_k - P_k <= dT   (9e)
+                A[row:row + nu, u_of[k]:u_of[k] + nu] = eye_u
+                A[row:row + nu, x_of[k] + NX:x_of[k] + NX + nu] = -eye_u
+                lba[row:row + nu] = -pc.dT
+                uba[row:row + nu] = pc.dT
+                row += nu
+            lbz[u_of[k]:u_of[k] + nu] = pc.first_lb if k == 0 else -pc.T_max  # (9d)
+            ubz[u_of[k]:u_of[k] + nu] = pc.first_ub if k == 0 else pc.T_max
+        data = ca.Function("stage_qp_data", [pc.w_bar, pc.p],
+                           [H, q, A, lba, uba, lbz, ubz]).expand()
+        to_w = np.empty(ocp.n_w, dtype=int)  # w = [z; x0][to_w]
+        for k in range(N + 1):
+            if k >= 1:
+                to_w[ocp._x_index[k]] = np.arange(x_of[k], x_of[k] + NX)
+            if k < N:
+                to_w[ocp._u_index[k]] = np.arange(u_of[k], u_of[k] + nu)
+        to_w[ocp._x_index[0]] = n_z + np.arange(NX)
+        self.structure = {"N": N, "nx": nxs, "nu": nus, "ng": ngs}
+        opts = dict(options or {})
+        for key, value in self.structure.items():
+            opts.setdefault(key, value)
+        conic = _conic(solver, H.sparsity(), A.sparsity(), opts)
+        self.n_z = n_z
+        index = [int(i) for i in to_w]
+
+        def build_w(z: ca.DM, wb: np.ndarray, pp: np.ndarray, outs: Any) -> np.ndarray:
+            return np.concatenate([z.full().reshape(-1), np.asarray(pp)[:NX]])[index]
+
+        self._wrap(data, build_w, conic, ocp, compile_data, fused=False)
+
+
+class SparseQP(QPIteration):
+    """The multiple-shooting QP of :meth:`TrackingOCP.nlp`, linearised, for sparse conics."""
+
+    def __init__(self, ocp: TrackingOCP, solver: str = "osqp",
+                 options: dict[str, Any] | None = None, compile_data: bool = False) -> None:
+        self.solver_name = solver
+        nlp = ocp.nlp()
+        w, p, J, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+        H, q = ca.hessian(J, w)
+        q0 = ca.substitute(q, w, ca.DM.zeros(w.shape))
+        w_bar = ca.SX.sym("w_bar", w.shape)
+        A_bar = ca.substitute(ca.jacobian(g, w), w, w_bar)
+        g0 = ca.substitute(g, w, w_bar) - A_bar @ w_bar
+        Hn = ca.SX(ca.evalf(H))
+        data = ca.Function(
+            "sparse_qp_data", [w_bar, p],
+            [Hn, q0, A_bar, ocp.lbg - g0, ocp.ubg - g0, ca.DM(ocp.lbx), ca.DM(ocp.ubx)],
+        ).expand()
+        conic = _conic(solver, Hn.sparsity(), A_bar.sparsity(), options or {})
+        self.n_z = ocp.n_w
+
+        def build_w(z: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
+            return z
+
+        self._wrap(data, build_w, conic, ocp, compile_data)
+
+
+def make_qp(ocp: TrackingOCP, solver: str, options: dict[str, Any] | None = None,
+            compile_data: bool = False) -> QPIteration:
+    """The QP iteration for ``solver`` (a name from :data:`QP_SOLVERS` or ``"auto"``)."""
+    name = resolve_qp_solver(solver, ocp.N)
+    if name in CONDENSED_SOLVERS:
+        return CondensedQP(ocp, name, options, compile_data)
+    if name in STAGE_SOLVERS:
+        return StageQP(ocp, name, options, compile_data)
+    return SparseQP(ocp, name, options, compile_data)
+
+
+def compiled(fun: ca.Function) -> ca.Function:
+    """``fun`` generated as C, compiled with the system C compiler and loaded.
+
+    The shared library is cached under the user cache directory (keyed by a hash of the
+    generated code), so only the first use compiles. Raises :class:`OSError` if no
+    compiler is available.
+    """
+    import hashlib
+    import os
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+    if cc is None:
+        raise OSError("no C compiler found (set CC) for compile_data=True")
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "auv-lmpc"
+    cache.mkdir(parents=True, exist_ok=True)
+    gen = ca.CodeGenerator(fun.name(), {"with_header": False})
+    gen.add(fun)
+    code = gen.dump()
+    key = hashlib.sha256(code.encode()).hexdigest()[:16]
+    lib = cache / f"{fun.name()}_{key}.so"
+    if not lib.exists():
+        src = cache / f"{fun.name()}_{key}.c"
+        src.write_text(code)
+        tmp = lib.with_suffix(f".{os.getpid()}.tmp")
+        subprocess.run([cc, "-O2", "-fPIC", "-shared", str(src), "-o", str(tmp)],
+                       check=True, capture_output=True)
+        tmp.replace(lib)
+    return ca.external(fun.name(), str(lib))
