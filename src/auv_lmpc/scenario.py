@@ -28,6 +28,7 @@ from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
 from auv_lmpc.controllers.base import Controller
 from auv_lmpc.controllers.lmpc import DynamicLMPC
 from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.controllers.rti import RealTimeLMPC
 from auv_lmpc.expressions import parse_expression
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.plant import DynamicPlant, Plant
@@ -86,6 +87,21 @@ class IpoptConfig(BaseModel):
     tol: PositiveFloat = 1e-8
 
 
+class QPConfig(BaseModel):
+    """Settings of the real-time (``"rti"``) and SQP (``"sqp"``) solver modes."""
+
+    model_config = _STRICT
+    solver: Literal["auto", "daqp", "qpoases", "hpipm", "osqp", "qrqp", "proxqp",
+                    "qpoases-sparse"] = Field(
+        default="auto", description="QP solver; auto: condensed DAQP for N <= 20, else HPIPM"
+    )
+    max_sqp_iterations: int = Field(default=50, ge=1, le=1000)
+    sqp_tol: PositiveFloat = Field(default=1e-6, description="scaled step |dX|, |dT|/T_max")
+    compile: bool = Field(
+        default=False, description="compile the QP data function with the C compiler (cached)"
+    )
+
+
 class LMPCConfig(BaseModel):
     """The dynamic LMPC of seed eq. 9 (``kind = "lmpc"``) or, without the contraction
     constraint 9f, the plain NMPC baseline (``kind = "nmpc"``)."""
@@ -106,6 +122,11 @@ class LMPCConfig(BaseModel):
     rk4_substeps: int = Field(default=1, ge=1, le=50)
     gains: BacksteppingGains = BacksteppingGains()
     ipopt: IpoptConfig = IpoptConfig()
+    solver: Literal["ipopt", "sqp", "rti"] = Field(
+        default="ipopt",
+        description="ipopt: exact NLP solve; sqp: converged SQP; rti: one QP per sample",
+    )
+    qp: QPConfig = QPConfig()
 
     @field_validator("Q", "P")
     @classmethod
@@ -121,18 +142,27 @@ class LMPCConfig(BaseModel):
                 f"controller.R: needs {params.n_thrusters} entries (one per thruster of "
                 f"vehicle {params.name!r}), got {len(self.R)}"
             )
-        return DynamicLMPC(
-            params,
-            reference,
-            BacksteppingLaw(params, self.gains),
-            sampling_period=self.sampling_period,
-            horizon=self.horizon,
-            weights=OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P)),
-            limits=self.limits(params),
-            contraction=self.kind == "lmpc",
-            rk4_substeps=self.rk4_substeps,
-            solver_options={"ipopt.max_iter": self.ipopt.max_iter, "ipopt.tol": self.ipopt.tol},
-            name=self.kind,
+        common: dict[str, Any] = {
+            "sampling_period": self.sampling_period,
+            "horizon": self.horizon,
+            "weights": OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P)),
+            "limits": self.limits(params),
+            "contraction": self.kind == "lmpc",
+            "rk4_substeps": self.rk4_substeps,
+            "name": self.kind,
+        }
+        law = BacksteppingLaw(params, self.gains)
+        if self.solver == "ipopt":
+            return DynamicLMPC(
+                params, reference, law, **common,
+                solver_options={"ipopt.max_iter": self.ipopt.max_iter,
+                                "ipopt.tol": self.ipopt.tol},
+            )
+        return RealTimeLMPC(
+            params, reference, law, **common,
+            mode=self.solver, qp_solver=self.qp.solver,
+            max_sqp_iterations=self.qp.max_sqp_iterations, sqp_tol=self.qp.sqp_tol,
+            compile_qp_data=self.qp.compile,
         )
 
     def limits(self, params: VehicleParams) -> InputLimits:

@@ -83,33 +83,40 @@ def _conic(name: str, H: ca.Sparsity, A: ca.Sparsity, options: dict[str, Any]) -
 
 
 class _OCPPieces:
-    """Symbolic pieces every layout needs: parameters split, linearised stages."""
+    """Symbolic pieces every layout needs: parameters split, linearised stages.
 
-    def __init__(self, ocp: TrackingOCP) -> None:
+    ``sym`` is :class:`casadi.SX` (scalar graph, for sparse assembly) or
+    :class:`casadi.MX` (matrix graph: dense products stay single BLAS-like nodes).
+    """
+
+    def __init__(self, ocp: TrackingOCP, sym: Any = ca.SX) -> None:
         N, nu = ocp.N, ocp.nu
-        self.p = p = ca.SX.sym("p", ocp.p.shape)
+        self.p = p = sym.sym("p", ocp.p.shape[0])
         self.x0 = p[:NX]
         self.T_prev = p[NX:NX + nu]
         k = NX + nu + NX * (N + 1)
         self.ref = ca.reshape(p[NX + nu:k], NX, N + 1)
         self.c = p[k:k + nu]
-        self.d = p[-1]
-        self.w_bar = w_bar = ca.SX.sym("w_bar", ocp.n_w)
+        self.d = p[k + nu]
+        self.w_bar = w_bar = sym.sym("w_bar", ocp.n_w)
         x = ca.SX.sym("x", NX)
         T = ca.SX.sym("T", nu)
         Fx = ocp.F(x, T)
         J = ca.jacobian(Fx, ca.vertcat(x, T))
         lin = ca.Function("lin", [x, T], [Fx, J[:, :NX], J[:, NX:]]).expand()
-        self.A: list[ca.SX] = []
-        self.B: list[ca.SX] = []
-        self.r: list[ca.SX] = []  # X_{k+1} = A_k X_k + B_k T_k + r_k (r_0 absorbs X_0 = x0)
+        self.A: list[Any] = []
+        self.B: list[Any] = []
+        self.r: list[Any] = []  # X_{k+1} = A_k X_k + B_k T_k + r_k (r_0 absorbs X_0 = x0)
+        self.Ub: list[Any] = []
         for i in range(N):
-            Xb = self.x0 if i == 0 else w_bar[ocp._x_index[i]]
-            Ub = w_bar[ocp._u_index[i]]
+            xi, ui = ocp._x_index[i], ocp._u_index[i]
+            Xb = self.x0 if i == 0 else w_bar[int(xi[0]):int(xi[-1]) + 1]
+            Ub = w_bar[int(ui[0]):int(ui[-1]) + 1]
             F_bar, Ak, Bk = lin(Xb, Ub)
             self.A.append(Ak)
             self.B.append(Bk)
-            self.r.append(F_bar - Bk @ Ub - (0 if i == 0 else Ak @ Xb))
+            self.Ub.append(Ub)
+            self.r.append(F_bar - ca.mtimes(Bk, Ub) - (0 if i == 0 else ca.mtimes(Ak, Xb)))
         Qd, Rd, Pd = (np.asarray(v, dtype=float) for v in
                       (ocp.weights.Q, ocp.weights.R, ocp.weights.P))
         self.Q, self.R, self.P = Qd, Rd, Pd
@@ -129,8 +136,13 @@ class QPIteration:
     iterate: ca.Function
     n_z: int
 
-    def __call__(self, w_bar: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def __call__(self, w_bar: np.ndarray, p: np.ndarray, *, shifted: bool = False
+                 ) -> np.ndarray:
         """The QP answer in the OCP's layout.
+
+        With ``shifted=True``, ``w_bar`` is the *previous* solution and the linearisation
+        point is its shift (the ``shift`` function given at construction), inside the
+        same call.
 
         Raises
         ------
@@ -139,9 +151,12 @@ class QPIteration:
         """
         try:
             if self._split is None:
-                w = self.iterate(w_bar, p)
+                fun = self._iterate_shifted if shifted else self.iterate
+                w = fun(w_bar, p)
             else:
                 data, conic, build_w = self._split
+                if shifted:
+                    w_bar = self._shift_fn(w_bar, np.asarray(p)[:NX]).full().reshape(-1)
                 outs = data(w_bar, p)
                 z = conic(h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4],
                           lbx=outs[5], ubx=outs[6])["x"]
@@ -154,95 +169,91 @@ class QPIteration:
         return out
 
     def _wrap(self, data: ca.Function, build_w: Any, conic: ca.Function, ocp: TrackingOCP,
-              compile_data: bool, fused: bool = True) -> None:
+              compile_data: bool, *, shift: ca.Function | None, fused: bool = True) -> None:
         if compile_data:
             data = compiled(data)
         self.data = data
+        self._shift_fn = shift
         self._split: tuple[ca.Function, ca.Function, Any] | None = None
         if not fused:  # HPIPM's interface crashes when embedded in an MX function
             self._split = (data, conic, build_w)
             return
         wb = ca.MX.sym("w_bar", ocp.n_w)
-        pp = ca.MX.sym("p", ocp.p.shape)
-        outs = data(wb, pp)
-        sol = conic(h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4], lbx=outs[5],
-                    ubx=outs[6])
-        self.iterate = ca.Function(f"iterate_{self.solver_name}", [wb, pp],
-                                   [build_w(sol["x"], wb, pp, outs)])
+        pp = ca.MX.sym("p", ocp.p.shape[0])
+
+        def graph(w_lin: ca.MX) -> ca.MX:
+            outs = data(w_lin, pp)
+            sol = conic(h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4],
+                        lbx=outs[5], ubx=outs[6])
+            return build_w(sol["x"], w_lin, pp, outs)
+
+        self.iterate = ca.Function(f"iterate_{self.solver_name}", [wb, pp], [graph(wb)])
+        if shift is not None:
+            self._iterate_shifted = ca.Function(
+                f"iterate_shifted_{self.solver_name}", [wb, pp], [graph(shift(wb, pp[:NX]))]
+            )
 
 
 class CondensedQP(QPIteration):
     """The condensed QP (states eliminated); see the module docstring."""
 
-    def __init__(self, ocp: TrackingOCP, solver: str = "qpoases",
-                 options: dict[str, Any] | None = None, compile_data: bool = False) -> None:
+    def __init__(self, ocp: TrackingOCP, solver: str = "daqp",
+                 options: dict[str, Any] | None = None, *, shift: ca.Function | None = None,
+                 compile_data: bool = False) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
-        pc = _OCPPieces(ocp)
+        pc = _OCPPieces(ocp, ca.MX)
         n_u = N * nu
-        S = ca.SX(NX, n_u)  # X_{k} = S_k U + s_k
-        s: ca.SX = pc.x0
-        S_list, s_list = [], []
+        # X_k = S_k U + s_k, S_k = [A_{k-1} S_{k-1} | B_{k-1} | 0]
+        S_list: list[ca.MX] = []
+        s_list: list[ca.MX] = []
         for k in range(N):
-            S = pc.A[k] @ S if k > 0 else S
-            S[:, k * nu:(k + 1) * nu] = pc.B[k]
-            s = pc.r[k] if k == 0 else pc.A[k] @ s + pc.r[k]
-            S_list.append(S)
-            s_list.append(s)
-        H = ca.SX(ca.diag(ca.DM(np.tile(2 * pc.R, N))))
-        q = ca.SX.zeros(n_u)
-        for k in range(1, N + 1):
-            W = pc.P if k == N else pc.Q
-            Sk, sk = S_list[k - 1], s_list[k - 1]
-            WS = ca.DM(np.diag(2 * W)) @ Sk
-            H += Sk.T @ WS
-            q += WS.T @ (sk - pc.ref[:, k])
-        rows: list[ca.SX] = []
-        lba: list[ca.SX] = []
-        uba: list[ca.SX] = []
-        for k in range(1, N):  # -dT <= T_k - T_{k-1} <= dT   (9e)
-            D = ca.DM.zeros(nu, n_u)
-            D[:, k * nu:(k + 1) * nu] = ca.DM.eye(nu)
-            D[:, (k - 1) * nu:k * nu] = -ca.DM.eye(nu)
-            rows.append(ca.SX(D))
-            lba.append(ca.SX(-pc.dT))
-            uba.append(ca.SX(pc.dT))
+            head = [ca.mtimes(pc.A[k], S_list[-1][:, :k * nu])] if k > 0 else []
+            tail = [ca.MX(NX, (N - k - 1) * nu)] if k < N - 1 else []
+            S_list.append(ca.horzcat(*head, pc.B[k], *tail))
+            s_list.append(pc.r[k] if k == 0 else ca.mtimes(pc.A[k], s_list[-1]) + pc.r[k])
+        S_all = ca.vertcat(*S_list)
+        s_all = ca.vertcat(*s_list)
+        W = np.concatenate([np.tile(pc.Q, N - 1), pc.P])  # weights of X_1..X_N
+        WS = ca.mtimes(ca.DM(ca.Sparsity.diag(W.size), 2 * W), S_all)
+        H = ca.mtimes(S_all.T, WS) + ca.DM(np.diag(np.tile(2 * pc.R, N)))
+        q = ca.mtimes(WS.T, s_all - ca.vec(pc.ref[:, 1:]))
+        D = np.zeros(((N - 1) * nu, n_u))  # -dT <= T_k - T_{k-1} <= dT   (9e)
+        for k in range(1, N):
+            D[(k - 1) * nu:k * nu, k * nu:(k + 1) * nu] = np.eye(nu)
+            D[(k - 1) * nu:k * nu, (k - 1) * nu:k * nu] = -np.eye(nu)
+        A: ca.MX = ca.MX(ca.DM(D))
+        lbA: ca.MX = ca.MX(ca.DM(np.tile(-pc.dT, N - 1)))
+        ubA: ca.MX = ca.MX(ca.DM(np.tile(pc.dT, N - 1)))
         if ocp.contraction:  # c^T T_0 <= d   (9f)
-            crow = ca.SX(1, n_u)
-            crow[0, :nu] = pc.c.T
-            rows.append(crow)
-            lba.append(ca.SX(-np.inf))
-            uba.append(pc.d)
-        A = ca.vertcat(*rows) if rows else ca.SX(0, n_u)
-        lbA = ca.vertcat(*lba) if lba else ca.SX(0, 1)
-        ubA = ca.vertcat(*uba) if uba else ca.SX(0, 1)
-        lbu = ca.vertcat(pc.first_lb, ca.DM(np.tile(-pc.T_max, N - 1)))
+            A = ca.vertcat(A, ca.horzcat(pc.c.T, ca.MX(1, n_u - nu)))
+            lbA = ca.vertcat(lbA, -np.inf)
+            ubA = ca.vertcat(ubA, pc.d)
+        lbu = ca.vertcat(pc.first_lb, ca.DM(np.tile(-pc.T_max, N - 1)))  # (9d)
         ubu = ca.vertcat(pc.first_ub, ca.DM(np.tile(pc.T_max, N - 1)))
-        Sall = ca.vertcat(*S_list)
-        sall = ca.vertcat(*s_list)
         data = ca.Function("condensed_qp_data", [pc.w_bar, pc.p],
-                           [ca.densify(H), q, ca.densify(A), lbA, ubA, lbu, ubu, Sall, sall]
-                           ).expand()
-        conic = _conic(solver, ca.Sparsity.dense(n_u, n_u), ca.Sparsity.dense(A.shape[0], n_u),
-                       options or {})
+                           [ca.densify(H), q, ca.densify(A), lbA, ubA, lbu, ubu, S_all, s_all])
+        conic = _conic(solver, ca.Sparsity.dense(n_u, n_u),
+                       ca.Sparsity.dense(A.shape[0], n_u), options or {})
         self.n_z = n_u
 
         def build_w(U: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
-            X = ca.reshape(outs[7] @ U + outs[8], NX, N)
+            X = ca.reshape(ca.mtimes(outs[7], U) + outs[8], NX, N)
             Um = ca.reshape(U, nu, N)
             parts: list[ca.MX] = [pp[:NX]]
             for k in range(N):
                 parts += [Um[:, k], X[:, k]]
             return ca.vertcat(*parts)
 
-        self._wrap(data, build_w, conic, ocp, compile_data)
+        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift)
 
 
 class StageQP(QPIteration):
     """The stage-wise QP for HPIPM; see the module docstring."""
 
     def __init__(self, ocp: TrackingOCP, solver: str = "hpipm",
-                 options: dict[str, Any] | None = None, compile_data: bool = False) -> None:
+                 options: dict[str, Any] | None = None, *, shift: ca.Function | None = None,
+                 compile_data: bool = False) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
         pc = _OCPPieces(ocp)
@@ -318,14 +329,15 @@ class StageQP(QPIteration):
         def build_w(z: ca.DM, wb: np.ndarray, pp: np.ndarray, outs: Any) -> np.ndarray:
             return np.concatenate([z.full().reshape(-1), np.asarray(pp)[:NX]])[index]
 
-        self._wrap(data, build_w, conic, ocp, compile_data, fused=False)
+        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift, fused=False)
 
 
 class SparseQP(QPIteration):
     """The multiple-shooting QP of :meth:`TrackingOCP.nlp`, linearised, for sparse conics."""
 
     def __init__(self, ocp: TrackingOCP, solver: str = "osqp",
-                 options: dict[str, Any] | None = None, compile_data: bool = False) -> None:
+                 options: dict[str, Any] | None = None, *, shift: ca.Function | None = None,
+                 compile_data: bool = False) -> None:
         self.solver_name = solver
         nlp = ocp.nlp()
         w, p, J, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
@@ -345,18 +357,21 @@ class SparseQP(QPIteration):
         def build_w(z: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
             return z
 
-        self._wrap(data, build_w, conic, ocp, compile_data)
+        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift)
 
 
-def make_qp(ocp: TrackingOCP, solver: str, options: dict[str, Any] | None = None,
-            compile_data: bool = False) -> QPIteration:
+def make_qp(ocp: TrackingOCP, solver: str, options: dict[str, Any] | None = None, *,
+            shift: ca.Function | None = None, compile_data: bool = False) -> QPIteration:
     """The QP iteration for ``solver`` (a name from :data:`QP_SOLVERS` or ``"auto"``)."""
     name = resolve_qp_solver(solver, ocp.N)
+    cls: type[CondensedQP | StageQP | SparseQP]
     if name in CONDENSED_SOLVERS:
-        return CondensedQP(ocp, name, options, compile_data)
-    if name in STAGE_SOLVERS:
-        return StageQP(ocp, name, options, compile_data)
-    return SparseQP(ocp, name, options, compile_data)
+        cls = CondensedQP
+    elif name in STAGE_SOLVERS:
+        cls = StageQP
+    else:
+        cls = SparseQP
+    return cls(ocp, name, options, shift=shift, compile_data=compile_data)
 
 
 def compiled(fun: ca.Function) -> ca.Function:

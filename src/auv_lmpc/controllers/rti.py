@@ -1,0 +1,154 @@
+"""Real-time iterations (``solver = "rti"``) and converged SQP (``solver = "sqp"``) for the
+dynamic LMPC.
+
+Both solve the same OCP as :class:`~auv_lmpc.controllers.lmpc.DynamicLMPC` (one
+:class:`~auv_lmpc.controllers.ocp.TrackingOCP`) by Gauss–Newton SQP on the QP of
+:mod:`auv_lmpc.controllers.qp` (the cost is a sum of squares, so the Gauss–Newton
+Hessian is the exact Hessian of the cost; full steps):
+
+``"rti"``
+    One QP per sample (Diehl's real-time iteration), linearised at the shifted previous
+    solution — one CasADi call. At the first sample (no previous solution) it iterates
+    to convergence from the auxiliary-law rollout, once.
+``"sqp"``
+    QPs until the scaled step ``max(|ΔX|, |ΔT| / T_max)`` is below ``sqp_tol`` or
+    ``max_sqp_iterations`` is reached (then the step reports ``success = False`` and
+    the answer still goes through the checks).
+
+Every guarantee of the exact mode is kept by the shared
+:meth:`~auv_lmpc.controllers.lmpc_base.LMPCBase.check`: the first move must satisfy the
+thrust and rate limits and the contraction constraint, or the admissible auxiliary
+thrust is applied and a fallback recorded; a failed QP solve is a fallback too.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Literal
+
+import numpy as np
+
+from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.controllers.lmpc_base import LMPCBase, SolveOutcome, StepProblem
+from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.controllers.qp import QPSolveError, make_qp, resolve_qp_solver
+from auv_lmpc.limits import InputLimits
+from auv_lmpc.reference import Reference
+from auv_lmpc.vehicle import VehicleParams
+
+SolverMode = Literal["rti", "sqp"]
+
+
+class RealTimeLMPC(LMPCBase):
+    """The dynamic LMPC solved by real-time iterations or SQP.
+
+    Parameters
+    ----------
+    params, reference, law, sampling_period, horizon, weights, limits, contraction,
+    rk4_substeps, name
+        As for :class:`~auv_lmpc.controllers.lmpc.DynamicLMPC`.
+    mode
+        ``"rti"`` (one QP per sample) or ``"sqp"`` (QPs to convergence).
+    qp_solver
+        ``"auto"`` or a name from :data:`auv_lmpc.controllers.qp.QP_SOLVERS`.
+    qp_options
+        Options of the QP solver's CasADi plugin (merged over the defaults).
+    max_sqp_iterations
+        QP solves per sample at most in ``"sqp"`` mode (and at the first ``"rti"`` sample).
+    sqp_tol
+        Convergence tolerance on the scaled step.
+    compile_qp_data
+        Generate C code for the QP data function and compile it with the system C compiler
+        at first use (cached in the user cache directory). Off by default.
+
+    Examples
+    --------
+    >>> from auv_lmpc.scenario import load_scenario
+    >>> sc = load_scenario("case1")
+    >>> ctrl = sc.controller.model_copy(update={"solver": "rti"}).build(
+    ...     sc.vehicle_params, sc.build_reference())
+    >>> ctrl.mode, ctrl.qp_solver
+    ('rti', 'daqp')
+    """
+
+    def __init__(
+        self,
+        params: VehicleParams,
+        reference: Reference,
+        law: BacksteppingLaw,
+        *,
+        sampling_period: float,
+        horizon: int,
+        weights: OCPWeights,
+        limits: InputLimits,
+        contraction: bool = True,
+        rk4_substeps: int = 1,
+        mode: SolverMode = "rti",
+        qp_solver: str = "auto",
+        qp_options: dict[str, Any] | None = None,
+        max_sqp_iterations: int = 50,
+        sqp_tol: float = 1e-6,
+        compile_qp_data: bool = False,
+        name: str = "lmpc",
+    ) -> None:
+        if mode not in ("rti", "sqp"):
+            raise ValueError(f"mode must be 'rti' or 'sqp', got {mode!r}")
+        if max_sqp_iterations < 1:
+            raise ValueError("max_sqp_iterations must be at least 1")
+        if not sqp_tol > 0:
+            raise ValueError("sqp_tol must be positive")
+        super().__init__(
+            params,
+            reference,
+            law,
+            sampling_period=sampling_period,
+            horizon=horizon,
+            weights=weights,
+            limits=limits,
+            contraction=contraction,
+            rk4_substeps=rk4_substeps,
+            name=name,
+        )
+        self.mode = mode
+        self.qp_solver = resolve_qp_solver(qp_solver, horizon)
+        self.max_sqp_iterations = int(max_sqp_iterations)
+        self.sqp_tol = float(sqp_tol)
+        self.qp = make_qp(self.ocp, self.qp_solver, qp_options, shift=self._shift,
+                          compile_data=compile_qp_data)
+        scale = np.ones(self.ocp.n_w)
+        for idx in self.ocp._u_index:
+            scale[idx] = limits.magnitude
+        self._inv_scale = 1.0 / scale
+
+    def _solve(self, problem: StepProblem) -> SolveOutcome:
+        tic = time.perf_counter()
+        qp, p = self.qp, problem.p
+        try:
+            if self.mode == "rti" and self._w is not None:
+                w = qp(self._w, p, shifted=True)
+                return SolveOutcome(w, True, "rti", 1, time.perf_counter() - tic)
+            if self._w is not None:
+                w = qp(self._w, p, shifted=True)
+                iterations = 1
+            else:
+                w = self.ocp.pack(*self.auxiliary_rollout(problem.state, problem.ref,
+                                                          problem.T_h))
+                iterations = 0
+            converged = False
+            while iterations < self.max_sqp_iterations:
+                w_new = qp(w, p)
+                iterations += 1
+                step = float(np.max(np.abs(w_new - w) * self._inv_scale))
+                w = w_new
+                if step <= self.sqp_tol:
+                    converged = True
+                    break
+        except QPSolveError as exc:
+            return SolveOutcome(None, False, str(exc), 1, time.perf_counter() - tic)
+        message = "converged" if converged else "max_sqp_iterations reached"
+        # RTI accepts the unconverged first iterate (the checks still apply); SQP does not.
+        success = converged or self.mode == "rti"
+        return SolveOutcome(w, success, message, iterations, time.perf_counter() - tic)
+
+
+__all__ = ["RealTimeLMPC", "SolverMode"]
