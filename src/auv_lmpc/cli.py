@@ -185,6 +185,49 @@ def scenarios() -> None:
     console.print(table)
 
 
+@app.command()
+def bench(
+    json_file: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON.")] = None,
+    smoke: Annotated[bool, typer.Option("--smoke", help="A few steps of case1 at N = 7 only.")] = False,
+    case: Annotated[list[str] | None, typer.Option("--case", help="Scenario (repeatable).")] = None,
+    horizon: Annotated[list[int] | None, typer.Option("--horizon", help="N (repeatable).")] = None,
+    mode: Annotated[list[str] | None, typer.Option("--mode", help="ipopt, sqp, rti, do-mpc (repeatable).")] = None,
+    qp_solver: Annotated[list[str] | None, typer.Option("--qp-solver", help="QP solver of sqp/rti (repeatable; default auto).")] = None,
+    compile_qp: Annotated[bool, typer.Option("--compile", help="Compile the QP data functions (C compiler).")] = False,
+) -> None:
+    """Time every solver mode over full closed loops, against do-mpc; print the table."""
+    from auv_lmpc import bench as bench_mod
+
+    cases = case or (["case1"] if smoke else list(bench_mod.DEFAULT_CASES))
+    horizons = horizon or ([7] if smoke else list(bench_mod.DEFAULT_HORIZONS))
+    for name in cases:
+        load_or_exit(name)
+    try:
+        report = bench_mod.run_bench(
+            cases=cases, horizons=horizons, modes=mode or list(bench_mod.MODES),
+            qp_solvers=qp_solver or ["auto"],
+            duration=bench_mod.SMOKE_DURATION if smoke else None, compile_qp=compile_qp,
+            on_row=lambda r: console.print(
+                f"  {r.case} N={r.horizon} {r.mode} {r.qp_solver}: median {r.step_median_ms:.3f} ms",
+                highlight=False),
+        )
+    except bench_mod.BenchError as exc:
+        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_USER_ERROR) from None
+    wide = Console(width=max(console.width, 150))
+    wide.print(bench_mod.report_table(report))
+    for line in bench_mod.exponent_lines(report):
+        wide.print(line, highlight=False)
+    info = report.machine
+    wide.print(f"machine: {info['cpu']} ({info['nproc']} cores), casadi {info['casadi']}, "
+               f"do-mpc {info['do_mpc']}", highlight=False)
+    for note in report.notes:
+        wide.print(f"note: {note}", highlight=False)
+    if json_file is not None:
+        bench_mod.write_json(report, json_file)
+        console.print(f"results written to [bold]{json_file}[/bold]")
+
+
 def main() -> None:  # pragma: no cover - console entry point
     """Console entry point."""
     app()

@@ -91,7 +91,7 @@ class QPConfig(BaseModel):
     """Settings of the real-time (``"rti"``) and SQP (``"sqp"``) solver modes."""
 
     model_config = _STRICT
-    solver: Literal["auto", "daqp", "qpoases", "hpipm", "osqp", "qrqp", "proxqp",
+    solver: Literal["auto", "daqp", "qpoases", "hpipm", "proxqp", "osqp",
                     "qpoases-sparse"] = Field(
         default="auto", description="QP solver; auto: condensed DAQP for N <= 20, else HPIPM"
     )

@@ -204,6 +204,7 @@ class LMPCBase:
         self._window = ReferenceWindow(reference, sampling_period, horizon)
         self._shift = shift_function(self.ocp)
         self._B_T = np.ascontiguousarray(params.B.T)
+        self._u0 = slice(int(self.ocp._u_index[0][0]), int(self.ocp._u_index[0][-1]) + 1)
         self._w: np.ndarray | None = None
         self._T_prev = np.zeros(params.n_thrusters)
 
@@ -271,15 +272,19 @@ class LMPCBase:
         the admissible auxiliary thrust ``T_h`` is returned.
         """
         w = outcome.w
-        if not outcome.success or w is None or not np.all(np.isfinite(w)):
+        if not outcome.success or w is None:
             return problem.T_h, StepStatus.FALLBACK_SOLVER
-        T0 = w[self.ocp._u_index[0]]
-        ok_limits = self.limits.admissible(T0, self._T_prev, tol=LIMIT_TOL)
+        T0 = w[self._u0]
+        if not np.all(np.isfinite(T0)):
+            return problem.T_h, StepStatus.FALLBACK_SOLVER
+        # InputLimits.admissible and .project with the box computed once.
+        lo, hi = self.limits.box(self._T_prev)
+        ok_limits = bool(np.all(T0 >= lo - LIMIT_TOL) and np.all(T0 <= hi + LIMIT_TOL))
         ok_contraction = (not self.contraction) or float(problem.c @ T0) <= (
             problem.d + CONTRACTION_TOL
         )
         if ok_limits and ok_contraction:
-            return self.limits.project(T0, self._T_prev), StepStatus.OPTIMAL
+            return np.minimum(np.maximum(T0, lo), hi), StepStatus.OPTIMAL
         return problem.T_h, StepStatus.FALLBACK_INFEASIBLE
 
     # ------------------------------------------------------------------ step 3

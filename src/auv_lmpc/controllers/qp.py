@@ -22,7 +22,7 @@ Three layouts of the same QP (``docs/performance.md`` has the measurements):
     of the previous thrust as an extra state (``P_{i+1} = T_i``); ``X_0 = x0`` is
     eliminated; the first move's rate limit is merged into its bounds. Stage sizes
     ``nx = [0, 10, ..., 10, 6]``, ``nu = [4, ..., 4, 0]``, ``ng = [1, 4, ..., 4, 0]``.
-:class:`SparseQP` (``"osqp"``, ``"qrqp"``, ``"proxqp"``, ``"qpoases-sparse"``)
+:class:`SparseQP` (``"proxqp"``, ``"osqp"``, ``"qpoases-sparse"``)
     The multiple-shooting QP straight from :meth:`TrackingOCP.nlp` (same ``w``, ``g``,
     ``lbg``/``ubg``, ``lbx``/``ubx``), linearised, for general sparse solvers.
 
@@ -33,6 +33,8 @@ call from Python.
 
 from __future__ import annotations
 
+import subprocess
+import warnings
 from typing import Any
 
 import casadi as ca
@@ -42,7 +44,7 @@ from auv_lmpc.controllers.ocp import NX, TrackingOCP
 
 CONDENSED_SOLVERS = ("daqp", "qpoases")
 STAGE_SOLVERS = ("hpipm",)
-SPARSE_SOLVERS = ("osqp", "qrqp", "proxqp", "qpoases-sparse")
+SPARSE_SOLVERS = ("proxqp", "osqp", "qpoases-sparse")
 QP_SOLVERS = CONDENSED_SOLVERS + STAGE_SOLVERS + SPARSE_SOLVERS
 """Every accepted ``qp_solver`` name."""
 AUTO_CONDENSED_MAX_HORIZON = 20
@@ -56,7 +58,6 @@ DEFAULT_QP_OPTIONS: dict[str, dict[str, Any]] = {
     "daqp": {},
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000,
                       "polish": True}},
-    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
     "proxqp": {"proxqp": {"eps_abs": 1e-8}},
 }
 """Per-solver defaults, merged under the caller's ``qp_options``."""
@@ -171,7 +172,10 @@ class QPIteration:
     def _wrap(self, data: ca.Function, build_w: Any, conic: ca.Function, ocp: TrackingOCP,
               compile_data: bool, *, shift: ca.Function | None, fused: bool = True) -> None:
         if compile_data:
-            data = compiled(data)
+            try:
+                data = compiled(data)
+            except (OSError, subprocess.SubprocessError) as exc:
+                warnings.warn(f"QP data not compiled ({exc}); using the CasADi VM", stacklevel=3)
         self.data = data
         self._shift_fn = shift
         self._split: tuple[ca.Function, ca.Function, Any] | None = None
@@ -187,10 +191,11 @@ class QPIteration:
                         lbx=outs[5], ubx=outs[6])
             return build_w(sol["x"], w_lin, pp, outs)
 
-        self.iterate = ca.Function(f"iterate_{self.solver_name}", [wb, pp], [graph(wb)])
+        tag = self.solver_name.replace("-", "_")
+        self.iterate = ca.Function(f"iterate_{tag}", [wb, pp], [graph(wb)])
         if shift is not None:
             self._iterate_shifted = ca.Function(
-                f"iterate_shifted_{self.solver_name}", [wb, pp], [graph(shift(wb, pp[:NX]))]
+                f"iterate_shifted_{tag}", [wb, pp], [graph(shift(wb, pp[:NX]))]
             )
 
 
@@ -384,7 +389,6 @@ def compiled(fun: ca.Function) -> ca.Function:
     import hashlib
     import os
     import shutil
-    import subprocess
     from pathlib import Path
 
     cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")

@@ -1,0 +1,351 @@
+"""``auv-lmpc bench``: solver modes of the LMPC against each other and against do-mpc.
+
+For each case (built-in scenario), horizon ``N`` and mode, the full closed loop is run
+(same plant, same reference, same initial state) and every controller step is timed
+from the outside (``time.perf_counter`` around ``Controller.step``: Python overhead,
+reference, auxiliary law, checks and the solver together). Modes:
+
+``ipopt``  the exact mode (IPOPT on the multiple-shooting NLP) — the reference
+``sqp``    converged Gauss–Newton SQP on the QP of :mod:`auv_lmpc.controllers.qp`
+``rti``    one QP per sample (real-time iteration)
+``do-mpc`` the same OCP through do-mpc (:mod:`auv_lmpc.dompc_baseline`), if installed
+
+Reported per run: per-step wall time (median, p95, max), the solver's own time
+(median), the position IAE and its deviation from the exact mode, the largest
+difference of the position-error trajectory from the exact mode, fallbacks and limit
+violations. Per mode: the exponent ``b`` of ``median ~ N^b`` (least squares in log–log
+over the horizons run).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.controllers.base import ControlStep, Controller
+from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.controllers.qp import QP_SOLVERS
+from auv_lmpc.limits import InputLimits
+from auv_lmpc.results import result_metrics
+from auv_lmpc.scenario import Scenario, load_scenario
+from auv_lmpc.simulation import simulate
+
+MODES = ("ipopt", "sqp", "rti", "do-mpc")
+DEFAULT_CASES = ("case1", "case2")
+DEFAULT_HORIZONS = (5, 7, 10, 20, 40, 80)
+DOMPC_NOTE = (
+    "do-mpc solves the same OCP: discrete RK4 model of the same dynamics, same cost, thrust "
+    "bounds as input bounds, the rate limit as hard constraints on a state-augmented model "
+    "(T_prev+ = T; do-mpc itself offers only a penalty on input changes), the contraction "
+    "row as a hard constraint on the first move; IPOPT with the same tolerance"
+)
+SMOKE_DURATION = 1.0
+"""Simulated seconds of the ``--smoke`` run (5 steps at 0.2 s)."""
+
+
+class BenchError(ValueError):
+    """Invalid benchmark request (unknown mode, bad horizon ...)."""
+
+
+@dataclass
+class TimedController:
+    """Wraps a controller and records the wall time of every ``step`` call."""
+
+    inner: Controller
+    times: list[float] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        """The wrapped controller's name."""
+        return self.inner.name
+
+    @property
+    def sampling_period(self) -> float:
+        """The wrapped controller's sampling period."""
+        return self.inner.sampling_period
+
+    @property
+    def limits(self) -> InputLimits:
+        """The wrapped controller's limits."""
+        return self.inner.limits
+
+    def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
+        """Reset the wrapped controller and the timings."""
+        self.times.clear()
+        self.inner.reset(t0, state0, command0)
+
+    def step(self, t: float, state: np.ndarray) -> ControlStep:
+        """Time one step of the wrapped controller."""
+        tic = time.perf_counter()
+        out = self.inner.step(t, state)
+        self.times.append(time.perf_counter() - tic)
+        return out
+
+
+@dataclass(frozen=True)
+class BenchRow:
+    """One closed loop of the benchmark (times in ms; ``limit_violations`` counts thrust,
+    rate and contraction violations as :func:`auv_lmpc.metrics.compute_metrics` does)."""
+
+    case: str
+    horizon: int
+    mode: str
+    qp_solver: str
+    steps: int
+    build_s: float
+    step_median_ms: float
+    step_p95_ms: float
+    step_max_ms: float
+    solver_median_ms: float
+    iterations_median: float
+    iae_position: float
+    iae_rel_exact_pct: float | None
+    max_position_error_diff_m: float | None
+    fallbacks: int
+    limit_violations: int
+    position_error: list[float] = field(repr=False, default_factory=list)
+
+
+def _scenario_for(case: str, horizon: int, mode: str, qp_solver: str,
+                  duration: float | None, compile_qp: bool) -> Scenario:
+    sc = load_scenario(case)
+    solver = "ipopt" if mode in ("ipopt", "do-mpc") else mode
+    ctrl = sc.controller.model_copy(update={
+        "horizon": horizon, "solver": solver,
+        "qp": sc.controller.qp.model_copy(update={"solver": qp_solver, "compile": compile_qp}),
+    })
+    update: dict[str, Any] = {"controller": ctrl}
+    if duration is not None:
+        update["duration"] = duration
+    return sc.model_copy(update=update)
+
+
+def build_controller(sc: Scenario, mode: str) -> Controller:
+    """The controller of ``mode`` for scenario ``sc`` (do-mpc imported only here)."""
+    if mode != "do-mpc":
+        return sc.build_controller()
+    from auv_lmpc.dompc_baseline import DoMPCLMPC
+
+    cfg = sc.controller
+    params = sc.vehicle_params
+    return DoMPCLMPC(
+        params, sc.build_reference(), BacksteppingLaw(params, cfg.gains),
+        sampling_period=cfg.sampling_period, horizon=cfg.horizon,
+        weights=OCPWeights(np.array(cfg.Q), np.array(cfg.R), np.array(cfg.P)),
+        limits=cfg.limits(params), contraction=cfg.kind == "lmpc",
+        rk4_substeps=cfg.rk4_substeps, ipopt_tol=cfg.ipopt.tol,
+        ipopt_max_iter=cfg.ipopt.max_iter, name=cfg.kind,
+    )
+
+
+def run_one(case: str, horizon: int, mode: str, *, qp_solver: str = "auto",
+            duration: float | None = None, compile_qp: bool = False) -> BenchRow:
+    """Run one closed loop and summarise it (IAE comparisons filled in by :func:`run_bench`)."""
+    sc = _scenario_for(case, horizon, mode, qp_solver, duration, compile_qp)
+    tic = time.perf_counter()
+    ctrl = build_controller(sc, mode)
+    build_s = time.perf_counter() - tic
+    timed = TimedController(ctrl)
+    plant = sc.build_plant()
+    res = simulate(plant, timed, sc.build_reference(), state0=sc.initial_state.state,
+                   duration=sc.duration, command0=np.zeros(len(plant.input_names)))
+    times = np.asarray(timed.times) * 1e3
+    metrics = result_metrics(res, ctrl.limits, np.zeros(len(plant.input_names)))
+    violations = int(metrics["thrust_limit_violations"] + metrics["rate_limit_violations"]
+                     + metrics["contraction_violations"])
+    pe = res.position_error
+    used_qp = getattr(ctrl, "qp_solver", "") if mode in ("sqp", "rti") else ""
+    if used_qp and compile_qp:
+        used_qp += "+c"
+    return BenchRow(
+        case=case, horizon=horizon, mode=mode, qp_solver=used_qp, steps=len(times),
+        build_s=build_s,
+        step_median_ms=float(np.median(times)), step_p95_ms=float(np.percentile(times, 95)),
+        step_max_ms=float(np.max(times)),
+        solver_median_ms=float(np.nanmedian(res.solver_time_s) * 1e3),
+        iterations_median=float(np.median(res.iterations)),
+        iae_position=float(metrics["iae_position"]),
+        iae_rel_exact_pct=None, max_position_error_diff_m=None,
+        fallbacks=res.fallback_count, limit_violations=violations,
+        position_error=[float(v) for v in pe],
+    )
+
+
+@dataclass
+class BenchReport:
+    """All rows, the fitted exponents and the machine they ran on."""
+
+    rows: list[BenchRow]
+    exponents: dict[str, float]
+    machine: dict[str, Any]
+    notes: list[str]
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dictionary (position-error trajectories omitted)."""
+        rows = []
+        for r in self.rows:
+            d = asdict(r)
+            d.pop("position_error")
+            rows.append(d)
+        return {"machine": self.machine, "rows": rows, "exponents": self.exponents,
+                "notes": self.notes}
+
+    def row(self, case: str, horizon: int, mode: str) -> BenchRow | None:
+        """The row of ``(case, horizon, mode)`` (first QP solver), if run."""
+        for r in self.rows:
+            if (r.case, r.horizon, r.mode) == (case, horizon, mode):
+                return r
+        return None
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU model, core count and library versions."""
+    model = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info: dict[str, Any] = {
+        "cpu": model, "nproc": os.cpu_count(), "python": platform.python_version(),
+        "casadi": ca.__version__, "numpy": np.__version__, "platform": platform.platform(),
+    }
+    try:
+        from importlib.metadata import version
+
+        info["do_mpc"] = version("do-mpc")
+    except Exception:  # noqa: BLE001 - metadata lookup of an optional extra
+        info["do_mpc"] = None
+    return info
+
+
+def dompc_available() -> bool:
+    """Whether do-mpc can be imported (without importing it)."""
+    from importlib.util import find_spec
+
+    return find_spec("do_mpc") is not None
+
+
+def run_bench(
+    *,
+    cases: Sequence[str] = DEFAULT_CASES,
+    horizons: Sequence[int] = DEFAULT_HORIZONS,
+    modes: Sequence[str] = MODES,
+    qp_solvers: Sequence[str] = ("auto",),
+    duration: float | None = None,
+    compile_qp: bool = False,
+    on_row: Callable[[BenchRow], None] | None = None,
+) -> BenchReport:
+    """Run the benchmark grid; see the module docstring.
+
+    Raises
+    ------
+    BenchError
+        For an unknown mode or a horizon outside 1..500.
+    """
+    bad = [m for m in modes if m not in MODES]
+    if bad:
+        raise BenchError(f"--mode: unknown mode {bad[0]!r}; use one of {', '.join(MODES)}")
+    if any(not 1 <= int(n) <= 500 for n in horizons):
+        raise BenchError("--horizon: horizons must be between 1 and 500")
+    notes: list[str] = []
+    modes = list(dict.fromkeys(modes))
+    if "do-mpc" in modes and not dompc_available():
+        modes.remove("do-mpc")
+        notes.append("do-mpc is not installed (pip install 'auv-lmpc[bench]'): skipped")
+    if "ipopt" not in modes:
+        notes.append("the exact mode (ipopt) was not run: no IAE comparison")
+    if "do-mpc" in modes:
+        notes.append(DOMPC_NOTE)
+    bad_qp = [q for q in qp_solvers if q != "auto" and q not in QP_SOLVERS]
+    if bad_qp:
+        raise BenchError(f"--qp-solver: unknown QP solver {bad_qp[0]!r}; use auto or one of "
+                         f"{', '.join(QP_SOLVERS)}")
+    rows: list[BenchRow] = []
+    for case in cases:
+        for N in horizons:
+            exact: BenchRow | None = None
+            for mode in modes:
+                for qp in (qp_solvers if mode in ("sqp", "rti") else ("auto",)):
+                    row = run_one(case, int(N), mode, qp_solver=qp, duration=duration,
+                                  compile_qp=compile_qp)
+                    if mode == "ipopt":
+                        exact = row
+                    if exact is not None:
+                        a, b = np.asarray(exact.position_error), np.asarray(row.position_error)
+                        row = BenchRow(**{
+                            **asdict(row),
+                            "iae_rel_exact_pct": 100.0 * (row.iae_position - exact.iae_position)
+                            / exact.iae_position,
+                            "max_position_error_diff_m": float(np.max(np.abs(a - b))),
+                        })
+                    rows.append(row)
+                    if on_row is not None:
+                        on_row(row)
+    return BenchReport(rows, fit_exponents(rows), machine_info(), notes)
+
+
+def fit_exponents(rows: Sequence[BenchRow]) -> dict[str, float]:
+    """Least-squares slope of ``log(median step)`` against ``log(N)``, per mode and QP
+    solver, over the horizons run (cases pooled)."""
+    groups: dict[str, list[tuple[int, float]]] = {}
+    for r in rows:
+        key = r.mode + (f"[{r.qp_solver}]" if r.qp_solver else "")
+        groups.setdefault(key, []).append((r.horizon, r.step_median_ms))
+    out: dict[str, float] = {}
+    for key, pts in groups.items():
+        Ns = np.array([p[0] for p in pts], dtype=float)
+        if np.unique(Ns).size < 2:
+            continue
+        slope = np.polyfit(np.log(Ns), np.log([p[1] for p in pts]), 1)[0]
+        out[key] = float(slope)
+    return out
+
+
+def write_json(report: BenchReport, path: Path) -> None:
+    """Write the report as JSON."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report.to_json(), indent=2) + "\n")
+
+
+def report_table(report: BenchReport) -> Any:
+    """The benchmark as a :class:`rich.table.Table` (times in ms)."""
+    from rich.table import Table
+
+    table = Table(title="auv-lmpc bench: per-step wall time of the whole controller step",
+                  header_style="bold")
+    for col in ("case", "N", "mode", "median ms", "p95 ms", "max ms", "solver ms", "iter",
+                "IAE pos m·s", "ΔIAE vs exact", "speed-up vs do-mpc", "vs exact",
+                "fallbacks", "violations"):
+        table.add_column(col, justify="left" if col in ("case", "mode") else "right")
+    for r in report.rows:
+        dompc = report.row(r.case, r.horizon, "do-mpc")
+        exact = report.row(r.case, r.horizon, "ipopt")
+        mode = r.mode + (f" ({r.qp_solver})" if r.qp_solver else "")
+        table.add_row(
+            r.case, str(r.horizon), mode, f"{r.step_median_ms:.3f}", f"{r.step_p95_ms:.3f}",
+            f"{r.step_max_ms:.3f}", f"{r.solver_median_ms:.3f}", f"{r.iterations_median:g}",
+            f"{r.iae_position:.4f}",
+            "—" if r.iae_rel_exact_pct is None else f"{r.iae_rel_exact_pct:+.3f} %",
+            "—" if dompc is None else f"{dompc.step_median_ms / r.step_median_ms:.1f}×",
+            "—" if exact is None else f"{exact.step_median_ms / r.step_median_ms:.1f}×",
+            str(r.fallbacks), str(r.limit_violations),
+        )
+    return table
+
+
+def exponent_lines(report: BenchReport) -> list[str]:
+    """``median step ~ N^b`` per mode, as text lines."""
+    return [f"{key}: median step ~ N^{b:.2f}" for key, b in sorted(report.exponents.items())]
