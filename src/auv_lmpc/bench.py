@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from auv_lmpc.backstepping import BacksteppingLaw
-from auv_lmpc.controllers.base import ControlStep, Controller
+from auv_lmpc.controllers.base import Controller, ControlStep
 from auv_lmpc.controllers.ocp import OCPWeights
 from auv_lmpc.controllers.qp import QP_SOLVERS
 from auv_lmpc.limits import InputLimits
@@ -57,27 +57,15 @@ class BenchError(ValueError):
     """Invalid benchmark request (unknown mode, bad horizon ...)."""
 
 
-@dataclass
 class TimedController:
-    """Wraps a controller and records the wall time of every ``step`` call."""
+    """Wraps a controller and records the wall time of every ``step`` call (s)."""
 
-    inner: Controller
-    times: list[float] = field(default_factory=list)
-
-    @property
-    def name(self) -> str:
-        """The wrapped controller's name."""
-        return self.inner.name
-
-    @property
-    def sampling_period(self) -> float:
-        """The wrapped controller's sampling period."""
-        return self.inner.sampling_period
-
-    @property
-    def limits(self) -> InputLimits:
-        """The wrapped controller's limits."""
-        return self.inner.limits
+    def __init__(self, inner: Controller) -> None:
+        self.inner = inner
+        self.name: str = inner.name
+        self.sampling_period: float = inner.sampling_period
+        self.limits: InputLimits = inner.limits
+        self.times: list[float] = []
 
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
         """Reset the wrapped controller and the timings."""
@@ -116,14 +104,18 @@ class BenchRow:
     position_error: list[float] = field(repr=False, default_factory=list)
 
 
-def _scenario_for(case: str, horizon: int, mode: str, qp_solver: str,
-                  duration: float | None, compile_qp: bool) -> Scenario:
+def _scenario_for(
+    case: str, horizon: int, mode: str, qp_solver: str, duration: float | None, compile_qp: bool
+) -> Scenario:
     sc = load_scenario(case)
     solver = "ipopt" if mode in ("ipopt", "do-mpc") else mode
-    ctrl = sc.controller.model_copy(update={
-        "horizon": horizon, "solver": solver,
-        "qp": sc.controller.qp.model_copy(update={"solver": qp_solver, "compile": compile_qp}),
-    })
+    ctrl = sc.controller.model_copy(
+        update={
+            "horizon": horizon,
+            "solver": solver,
+            "qp": sc.controller.qp.model_copy(update={"solver": qp_solver, "compile": compile_qp}),
+        }
+    )
     update: dict[str, Any] = {"controller": ctrl}
     if duration is not None:
         update["duration"] = duration
@@ -139,17 +131,30 @@ def build_controller(sc: Scenario, mode: str) -> Controller:
     cfg = sc.controller
     params = sc.vehicle_params
     return DoMPCLMPC(
-        params, sc.build_reference(), BacksteppingLaw(params, cfg.gains),
-        sampling_period=cfg.sampling_period, horizon=cfg.horizon,
+        params,
+        sc.build_reference(),
+        BacksteppingLaw(params, cfg.gains),
+        sampling_period=cfg.sampling_period,
+        horizon=cfg.horizon,
         weights=OCPWeights(np.array(cfg.Q), np.array(cfg.R), np.array(cfg.P)),
-        limits=cfg.limits(params), contraction=cfg.kind == "lmpc",
-        rk4_substeps=cfg.rk4_substeps, ipopt_tol=cfg.ipopt.tol,
-        ipopt_max_iter=cfg.ipopt.max_iter, name=cfg.kind,
+        limits=cfg.limits(params),
+        contraction=cfg.kind == "lmpc",
+        rk4_substeps=cfg.rk4_substeps,
+        ipopt_tol=cfg.ipopt.tol,
+        ipopt_max_iter=cfg.ipopt.max_iter,
+        name=cfg.kind,
     )
 
 
-def run_one(case: str, horizon: int, mode: str, *, qp_solver: str = "auto",
-            duration: float | None = None, compile_qp: bool = False) -> BenchRow:
+def run_one(
+    case: str,
+    horizon: int,
+    mode: str,
+    *,
+    qp_solver: str = "auto",
+    duration: float | None = None,
+    compile_qp: bool = False,
+) -> BenchRow:
     """Run one closed loop and summarise it (IAE comparisons filled in by :func:`run_bench`)."""
     sc = _scenario_for(case, horizon, mode, qp_solver, duration, compile_qp)
     tic = time.perf_counter()
@@ -157,26 +162,42 @@ def run_one(case: str, horizon: int, mode: str, *, qp_solver: str = "auto",
     build_s = time.perf_counter() - tic
     timed = TimedController(ctrl)
     plant = sc.build_plant()
-    res = simulate(plant, timed, sc.build_reference(), state0=sc.initial_state.state,
-                   duration=sc.duration, command0=np.zeros(len(plant.input_names)))
+    res = simulate(
+        plant,
+        timed,
+        sc.build_reference(),
+        state0=sc.initial_state.state,
+        duration=sc.duration,
+        command0=np.zeros(len(plant.input_names)),
+    )
     times = np.asarray(timed.times) * 1e3
     metrics = result_metrics(res, ctrl.limits, np.zeros(len(plant.input_names)))
-    violations = int(metrics["thrust_limit_violations"] + metrics["rate_limit_violations"]
-                     + metrics["contraction_violations"])
+    violations = int(
+        metrics["thrust_limit_violations"]
+        + metrics["rate_limit_violations"]
+        + metrics["contraction_violations"]
+    )
     pe = res.position_error
     used_qp = getattr(ctrl, "qp_solver", "") if mode in ("sqp", "rti") else ""
     if used_qp and compile_qp:
         used_qp += "+c"
     return BenchRow(
-        case=case, horizon=horizon, mode=mode, qp_solver=used_qp, steps=len(times),
+        case=case,
+        horizon=horizon,
+        mode=mode,
+        qp_solver=used_qp,
+        steps=len(times),
         build_s=build_s,
-        step_median_ms=float(np.median(times)), step_p95_ms=float(np.percentile(times, 95)),
+        step_median_ms=float(np.median(times)),
+        step_p95_ms=float(np.percentile(times, 95)),
         step_max_ms=float(np.max(times)),
         solver_median_ms=float(np.nanmedian(res.solver_time_s) * 1e3),
         iterations_median=float(np.median(res.iterations)),
         iae_position=float(metrics["iae_position"]),
-        iae_rel_exact_pct=None, max_position_error_diff_m=None,
-        fallbacks=res.fallback_count, limit_violations=violations,
+        iae_rel_exact_pct=None,
+        max_position_error_diff_m=None,
+        fallbacks=res.fallback_count,
+        limit_violations=violations,
         position_error=[float(v) for v in pe],
     )
 
@@ -197,8 +218,12 @@ class BenchReport:
             d = asdict(r)
             d.pop("position_error")
             rows.append(d)
-        return {"machine": self.machine, "rows": rows, "exponents": self.exponents,
-                "notes": self.notes}
+        return {
+            "machine": self.machine,
+            "rows": rows,
+            "exponents": self.exponents,
+            "notes": self.notes,
+        }
 
     def row(self, case: str, horizon: int, mode: str) -> BenchRow | None:
         """The row of ``(case, horizon, mode)`` (first QP solver), if run."""
@@ -219,8 +244,12 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         pass
     info: dict[str, Any] = {
-        "cpu": model, "nproc": os.cpu_count(), "python": platform.python_version(),
-        "casadi": ca.__version__, "numpy": np.__version__, "platform": platform.platform(),
+        "cpu": model,
+        "nproc": os.cpu_count(),
+        "python": platform.python_version(),
+        "casadi": ca.CasadiMeta.version(),
+        "numpy": np.__version__,
+        "platform": platform.platform(),
     }
     try:
         from importlib.metadata import version
@@ -271,26 +300,32 @@ def run_bench(
         notes.append(DOMPC_NOTE)
     bad_qp = [q for q in qp_solvers if q != "auto" and q not in QP_SOLVERS]
     if bad_qp:
-        raise BenchError(f"--qp-solver: unknown QP solver {bad_qp[0]!r}; use auto or one of "
-                         f"{', '.join(QP_SOLVERS)}")
+        raise BenchError(
+            f"--qp-solver: unknown QP solver {bad_qp[0]!r}; use auto or one of "
+            f"{', '.join(QP_SOLVERS)}"
+        )
     rows: list[BenchRow] = []
     for case in cases:
         for N in horizons:
             exact: BenchRow | None = None
             for mode in modes:
-                for qp in (qp_solvers if mode in ("sqp", "rti") else ("auto",)):
-                    row = run_one(case, int(N), mode, qp_solver=qp, duration=duration,
-                                  compile_qp=compile_qp)
+                for qp in qp_solvers if mode in ("sqp", "rti") else ("auto",):
+                    row = run_one(
+                        case, int(N), mode, qp_solver=qp, duration=duration, compile_qp=compile_qp
+                    )
                     if mode == "ipopt":
                         exact = row
                     if exact is not None:
                         a, b = np.asarray(exact.position_error), np.asarray(row.position_error)
-                        row = BenchRow(**{
-                            **asdict(row),
-                            "iae_rel_exact_pct": 100.0 * (row.iae_position - exact.iae_position)
-                            / exact.iae_position,
-                            "max_position_error_diff_m": float(np.max(np.abs(a - b))),
-                        })
+                        row = BenchRow(
+                            **{
+                                **asdict(row),
+                                "iae_rel_exact_pct": 100.0
+                                * (row.iae_position - exact.iae_position)
+                                / exact.iae_position,
+                                "max_position_error_diff_m": float(np.max(np.abs(a - b))),
+                            }
+                        )
                     rows.append(row)
                     if on_row is not None:
                         on_row(row)
@@ -302,7 +337,7 @@ def fit_exponents(rows: Sequence[BenchRow]) -> dict[str, float]:
     solver, over the horizons run (cases pooled)."""
     groups: dict[str, list[tuple[int, float]]] = {}
     for r in rows:
-        key = r.mode + (f"[{r.qp_solver}]" if r.qp_solver else "")
+        key = r.mode + (f" ({r.qp_solver})" if r.qp_solver else "")
         groups.setdefault(key, []).append((r.horizon, r.step_median_ms))
     out: dict[str, float] = {}
     for key, pts in groups.items():
@@ -324,28 +359,52 @@ def report_table(report: BenchReport) -> Any:
     """The benchmark as a :class:`rich.table.Table` (times in ms)."""
     from rich.table import Table
 
-    table = Table(title="auv-lmpc bench: per-step wall time of the whole controller step",
-                  header_style="bold")
-    for col in ("case", "N", "mode", "median ms", "p95 ms", "max ms", "solver ms", "iter",
-                "IAE pos m·s", "ΔIAE vs exact", "speed-up vs do-mpc", "vs exact",
-                "fallbacks", "violations"):
+    table = Table(
+        title="auv-lmpc bench: per-step wall time of the whole controller step", header_style="bold"
+    )
+    for col in (
+        "case",
+        "N",
+        "mode",
+        "median ms",
+        "p95 ms",
+        "max ms",
+        "solver ms",
+        "iter",
+        "IAE pos m·s",
+        "ΔIAE vs exact",
+        "speed-up vs do-mpc",
+        "vs exact",
+        "fallbacks",
+        "violations",
+    ):
         table.add_column(col, justify="left" if col in ("case", "mode") else "right")
     for r in report.rows:
         dompc = report.row(r.case, r.horizon, "do-mpc")
         exact = report.row(r.case, r.horizon, "ipopt")
         mode = r.mode + (f" ({r.qp_solver})" if r.qp_solver else "")
         table.add_row(
-            r.case, str(r.horizon), mode, f"{r.step_median_ms:.3f}", f"{r.step_p95_ms:.3f}",
-            f"{r.step_max_ms:.3f}", f"{r.solver_median_ms:.3f}", f"{r.iterations_median:g}",
+            r.case,
+            str(r.horizon),
+            mode,
+            f"{r.step_median_ms:.3f}",
+            f"{r.step_p95_ms:.3f}",
+            f"{r.step_max_ms:.3f}",
+            f"{r.solver_median_ms:.3f}",
+            f"{r.iterations_median:g}",
             f"{r.iae_position:.4f}",
             "—" if r.iae_rel_exact_pct is None else f"{r.iae_rel_exact_pct:+.3f} %",
             "—" if dompc is None else f"{dompc.step_median_ms / r.step_median_ms:.1f}×",
             "—" if exact is None else f"{exact.step_median_ms / r.step_median_ms:.1f}×",
-            str(r.fallbacks), str(r.limit_violations),
+            str(r.fallbacks),
+            str(r.limit_violations),
         )
     return table
 
 
 def exponent_lines(report: BenchReport) -> list[str]:
     """``median step ~ N^b`` per mode, as text lines."""
-    return [f"{key}: median step ~ N^{b:.2f}" for key, b in sorted(report.exponents.items())]
+    return [
+        f"{key}: median step ~ N^{b:.2f} (over the horizons run)"
+        for key, b in sorted(report.exponents.items())
+    ]

@@ -185,15 +185,31 @@ def scenarios() -> None:
     console.print(table)
 
 
+JsonOption = Annotated[Path | None, typer.Option("--json", help="Write the results as JSON.")]
+SmokeOption = Annotated[bool, typer.Option("--smoke", help="A few steps of case1 at N = 7.")]
+CaseOption = Annotated[list[str] | None, typer.Option("--case", help="Scenario (repeatable).")]
+HorizonOption = Annotated[list[int] | None, typer.Option("--horizon", help="N (repeatable).")]
+ModeOption = Annotated[
+    list[str] | None, typer.Option("--mode", help="ipopt, sqp, rti, do-mpc (repeatable).")
+]
+QPOption = Annotated[
+    list[str] | None,
+    typer.Option("--qp-solver", help="QP solver of sqp/rti (repeatable; default auto)."),
+]
+CompileOption = Annotated[
+    bool, typer.Option("--compile", help="Compile the QP data functions (C compiler).")
+]
+
+
 @app.command()
 def bench(
-    json_file: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON.")] = None,
-    smoke: Annotated[bool, typer.Option("--smoke", help="A few steps of case1 at N = 7 only.")] = False,
-    case: Annotated[list[str] | None, typer.Option("--case", help="Scenario (repeatable).")] = None,
-    horizon: Annotated[list[int] | None, typer.Option("--horizon", help="N (repeatable).")] = None,
-    mode: Annotated[list[str] | None, typer.Option("--mode", help="ipopt, sqp, rti, do-mpc (repeatable).")] = None,
-    qp_solver: Annotated[list[str] | None, typer.Option("--qp-solver", help="QP solver of sqp/rti (repeatable; default auto).")] = None,
-    compile_qp: Annotated[bool, typer.Option("--compile", help="Compile the QP data functions (C compiler).")] = False,
+    json_file: JsonOption = None,
+    smoke: SmokeOption = False,
+    case: CaseOption = None,
+    horizon: HorizonOption = None,
+    mode: ModeOption = None,
+    qp_solver: QPOption = None,
+    compile_qp: CompileOption = False,
 ) -> None:
     """Time every solver mode over full closed loops, against do-mpc; print the table."""
     from auv_lmpc import bench as bench_mod
@@ -208,8 +224,10 @@ def bench(
             qp_solvers=qp_solver or ["auto"],
             duration=bench_mod.SMOKE_DURATION if smoke else None, compile_qp=compile_qp,
             on_row=lambda r: console.print(
-                f"  {r.case} N={r.horizon} {r.mode} {r.qp_solver}: median {r.step_median_ms:.3f} ms",
-                highlight=False),
+                f"  {r.case} N={r.horizon} {r.mode} {r.qp_solver}: "
+                f"median {r.step_median_ms:.3f} ms",
+                highlight=False,
+            ),
         )
     except bench_mod.BenchError as exc:
         err_console.print(f"[red]error:[/red] {exc}", highlight=False)

@@ -114,15 +114,16 @@ class DoMPCLMPC(LMPCBase):
         mpc.settings.n_robust = 0
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = {
-            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-            "ipopt.tol": ipopt_tol, "ipopt.max_iter": ipopt_max_iter,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": False,
+            "ipopt.tol": ipopt_tol,
+            "ipopt.max_iter": ipopt_max_iter,
             "ipopt.mu_strategy": "adaptive",
         }
         err = x - x_ref
         errN = x - x_ref_N
-        mpc.set_objective(
-            lterm=ca.sum1(Q * err**2) + ca.sum1(R * T**2), mterm=ca.sum1(P * errN**2)
-        )
+        mpc.set_objective(lterm=ca.sum1(Q * err**2) + ca.sum1(R * T**2), mterm=ca.sum1(P * errN**2))
         mpc.set_rterm(T=np.zeros(nu))
         mpc.bounds["lower", "_u", "T"] = -limits.magnitude
         mpc.bounds["upper", "_u", "T"] = limits.magnitude
@@ -134,7 +135,10 @@ class DoMPCLMPC(LMPCBase):
         tvp = mpc.get_tvp_template()
         self._tvp = tvp
         self._tvp_data: tuple[np.ndarray, np.ndarray, float] = (
-            np.zeros((N + 1, NX)), np.zeros(nu), 0.0)
+            np.zeros((N + 1, NX)),
+            np.zeros(nu),
+            0.0,
+        )
 
         def tvp_fun(t_now: float) -> Any:
             xr, cc, dd = self._tvp_data
@@ -164,7 +168,7 @@ class DoMPCLMPC(LMPCBase):
 
     def _solve(self, problem: StepProblem) -> SolveOutcome:
         N, nu = self.ocp.N, self.params.n_thrusters
-        x_ref = problem.p[NX + nu:NX + nu + NX * (N + 1)].reshape(N + 1, NX)
+        x_ref = problem.p[NX + nu : NX + nu + NX * (N + 1)].reshape(N + 1, NX)
         self._tvp_data = (x_ref, problem.c, problem.d)
         x0 = np.concatenate([problem.state, self._T_prev]).reshape(-1, 1)
         mpc = self.mpc

@@ -115,8 +115,12 @@ class DynamicLMPC(LMPCBase):
     def _solve(self, problem: StepProblem) -> SolveOutcome:
         ocp = self.ocp
         args: dict[str, Any] = {
-            "x0": self.initial_guess(problem), "p": problem.p,
-            "lbx": ocp.lbx, "ubx": ocp.ubx, "lbg": ocp.lbg, "ubg": ocp.ubg,
+            "x0": self.initial_guess(problem),
+            "p": problem.p,
+            "lbx": ocp.lbx,
+            "ubx": ocp.ubx,
+            "lbg": ocp.lbg,
+            "ubg": ocp.ubg,
         }
         if self._lam_g is not None:
             args["lam_g0"], args["lam_x0"] = self._lam_g, self._lam_x

@@ -120,8 +120,14 @@ class ReferenceWindow:
         if tab is None:  # pragma: no cover - _extend always sets it
             raise RuntimeError("reference table missing")
         sl = slice(k, k + self.N + 1)
-        ref = ReferenceSample(tab.t[sl], tab.eta_d[sl], tab.nu_d[sl], tab.eta_d_dot[sl],
-                              tab.eta_d_ddot[sl], tab.nu_d_dot[sl])
+        ref = ReferenceSample(
+            tab.t[sl],
+            tab.eta_d[sl],
+            tab.nu_d[sl],
+            tab.eta_d_dot[sl],
+            tab.eta_d_ddot[sl],
+            tab.nu_d_dot[sl],
+        )
         return ref, self._state[sl].copy()
 
 
@@ -239,8 +245,9 @@ class LMPCBase:
         p = self.ocp.parameters(state, self._T_prev, x_ref, c, d)
         return StepProblem(state, ref, aux, T_h, c, d, p)
 
-    def _finish(self, problem: StepProblem, outcome: SolveOutcome, solve_time: float
-                ) -> ControlStep:
+    def _finish(
+        self, problem: StepProblem, outcome: SolveOutcome, solve_time: float
+    ) -> ControlStep:
         """Check the answer, apply ``T_0`` or fall back to ``T_h``, and record the step."""
         T_apply, status = self.check(problem, outcome)
         if status is StepStatus.OPTIMAL:
@@ -262,8 +269,7 @@ class LMPCBase:
             extras={"V": problem.aux.V, "solver_time_s": outcome.solver_time_s},
         )
 
-    def check(self, problem: StepProblem, outcome: SolveOutcome
-              ) -> tuple[np.ndarray, StepStatus]:
+    def check(self, problem: StepProblem, outcome: SolveOutcome) -> tuple[np.ndarray, StepStatus]:
         """The thrust to apply and how it was obtained (step 4).
 
         An answer is accepted only if the solver succeeded, it is finite, its first move
@@ -279,7 +285,7 @@ class LMPCBase:
             return problem.T_h, StepStatus.FALLBACK_SOLVER
         # InputLimits.admissible and .project with the box computed once.
         lo, hi = self.limits.box(self._T_prev)
-        ok_limits = bool(np.all(T0 >= lo - LIMIT_TOL) and np.all(T0 <= hi + LIMIT_TOL))
+        ok_limits = bool(np.all(lo - LIMIT_TOL <= T0) and np.all(hi + LIMIT_TOL >= T0))
         ok_contraction = (not self.contraction) or float(problem.c @ T0) <= (
             problem.d + CONTRACTION_TOL
         )

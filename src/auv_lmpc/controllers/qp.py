@@ -51,13 +51,28 @@ AUTO_CONDENSED_MAX_HORIZON = 20
 """``qp_solver = "auto"`` condenses (DAQP) up to this horizon, uses HPIPM beyond."""
 
 DEFAULT_QP_OPTIONS: dict[str, dict[str, Any]] = {
-    "hpipm": {"hpipm": {"mode": "speed", "iter_max": 100, "res_g_max": 1e-3,
-                        "res_b_max": 1e-8, "res_d_max": 1e-8, "res_m_max": 1e-6}},
+    "hpipm": {
+        "hpipm": {
+            "mode": "speed",
+            "iter_max": 100,
+            "res_g_max": 1e-3,
+            "res_b_max": 1e-8,
+            "res_d_max": 1e-8,
+            "res_m_max": 1e-6,
+        }
+    },
     "qpoases": {"printLevel": "none", "sparse": False},
     "qpoases-sparse": {"printLevel": "none", "sparse": True},
     "daqp": {},
-    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000,
-                      "polish": True}},
+    "osqp": {
+        "osqp": {
+            "verbose": False,
+            "eps_abs": 1e-8,
+            "eps_rel": 1e-8,
+            "max_iter": 20000,
+            "polish": True,
+        }
+    },
     "proxqp": {"proxqp": {"eps_abs": 1e-8}},
 }
 """Per-solver defaults, merged under the caller's ``qp_options``."""
@@ -94,10 +109,10 @@ class _OCPPieces:
         N, nu = ocp.N, ocp.nu
         self.p = p = sym.sym("p", ocp.p.shape[0])
         self.x0 = p[:NX]
-        self.T_prev = p[NX:NX + nu]
+        self.T_prev = p[NX : NX + nu]
         k = NX + nu + NX * (N + 1)
-        self.ref = ca.reshape(p[NX + nu:k], NX, N + 1)
-        self.c = p[k:k + nu]
+        self.ref = ca.reshape(p[NX + nu : k], NX, N + 1)
+        self.c = p[k : k + nu]
         self.d = p[k + nu]
         self.w_bar = w_bar = sym.sym("w_bar", ocp.n_w)
         x = ca.SX.sym("x", NX)
@@ -111,15 +126,16 @@ class _OCPPieces:
         self.Ub: list[Any] = []
         for i in range(N):
             xi, ui = ocp._x_index[i], ocp._u_index[i]
-            Xb = self.x0 if i == 0 else w_bar[int(xi[0]):int(xi[-1]) + 1]
-            Ub = w_bar[int(ui[0]):int(ui[-1]) + 1]
+            Xb = self.x0 if i == 0 else w_bar[int(xi[0]) : int(xi[-1]) + 1]
+            Ub = w_bar[int(ui[0]) : int(ui[-1]) + 1]
             F_bar, Ak, Bk = lin(Xb, Ub)
             self.A.append(Ak)
             self.B.append(Bk)
             self.Ub.append(Ub)
             self.r.append(F_bar - ca.mtimes(Bk, Ub) - (0 if i == 0 else ca.mtimes(Ak, Xb)))
-        Qd, Rd, Pd = (np.asarray(v, dtype=float) for v in
-                      (ocp.weights.Q, ocp.weights.R, ocp.weights.P))
+        Qd, Rd, Pd = (
+            np.asarray(v, dtype=float) for v in (ocp.weights.Q, ocp.weights.R, ocp.weights.P)
+        )
         self.Q, self.R, self.P = Qd, Rd, Pd
         self.T_max = ocp.limits.magnitude
         self.dT = ocp.limits.step
@@ -137,8 +153,7 @@ class QPIteration:
     iterate: ca.Function
     n_z: int
 
-    def __call__(self, w_bar: np.ndarray, p: np.ndarray, *, shifted: bool = False
-                 ) -> np.ndarray:
+    def __call__(self, w_bar: np.ndarray, p: np.ndarray, *, shifted: bool = False) -> np.ndarray:
         """The QP answer in the OCP's layout.
 
         With ``shifted=True``, ``w_bar`` is the *previous* solution and the linearisation
@@ -153,14 +168,25 @@ class QPIteration:
         try:
             if self._split is None:
                 fun = self._iterate_shifted if shifted else self.iterate
+                if fun is None:
+                    raise ValueError("shifted=True needs the shift function at construction")
                 w = fun(w_bar, p)
             else:
                 data, conic, build_w = self._split
                 if shifted:
+                    if self._shift_fn is None:
+                        raise ValueError("shifted=True needs the shift function at construction")
                     w_bar = self._shift_fn(w_bar, np.asarray(p)[:NX]).full().reshape(-1)
                 outs = data(w_bar, p)
-                z = conic(h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4],
-                          lbx=outs[5], ubx=outs[6])["x"]
+                z = conic(
+                    h=outs[0],
+                    g=outs[1],
+                    a=outs[2],
+                    lba=outs[3],
+                    uba=outs[4],
+                    lbx=outs[5],
+                    ubx=outs[6],
+                )["x"]
                 w = build_w(z, w_bar, p, outs)
         except RuntimeError as exc:
             raise QPSolveError(f"{self.solver_name}: {str(exc).splitlines()[0][:200]}") from None
@@ -169,8 +195,17 @@ class QPIteration:
             raise QPSolveError(f"{self.solver_name}: non-finite answer")
         return out
 
-    def _wrap(self, data: ca.Function, build_w: Any, conic: ca.Function, ocp: TrackingOCP,
-              compile_data: bool, *, shift: ca.Function | None, fused: bool = True) -> None:
+    def _wrap(
+        self,
+        data: ca.Function,
+        build_w: Any,
+        conic: ca.Function,
+        ocp: TrackingOCP,
+        compile_data: bool,
+        *,
+        shift: ca.Function | None,
+        fused: bool = True,
+    ) -> None:
         if compile_data:
             try:
                 data = compiled(data)
@@ -187,12 +222,14 @@ class QPIteration:
 
         def graph(w_lin: ca.MX) -> ca.MX:
             outs = data(w_lin, pp)
-            sol = conic(h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4],
-                        lbx=outs[5], ubx=outs[6])
+            sol = conic(
+                h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4], lbx=outs[5], ubx=outs[6]
+            )
             return build_w(sol["x"], w_lin, pp, outs)
 
         tag = self.solver_name.replace("-", "_")
         self.iterate = ca.Function(f"iterate_{tag}", [wb, pp], [graph(wb)])
+        self._iterate_shifted: ca.Function | None = None
         if shift is not None:
             self._iterate_shifted = ca.Function(
                 f"iterate_shifted_{tag}", [wb, pp], [graph(shift(wb, pp[:NX]))]
@@ -202,9 +239,15 @@ class QPIteration:
 class CondensedQP(QPIteration):
     """The condensed QP (states eliminated); see the module docstring."""
 
-    def __init__(self, ocp: TrackingOCP, solver: str = "daqp",
-                 options: dict[str, Any] | None = None, *, shift: ca.Function | None = None,
-                 compile_data: bool = False) -> None:
+    def __init__(
+        self,
+        ocp: TrackingOCP,
+        solver: str = "daqp",
+        options: dict[str, Any] | None = None,
+        *,
+        shift: ca.Function | None = None,
+        compile_data: bool = False,
+    ) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
         pc = _OCPPieces(ocp, ca.MX)
@@ -213,7 +256,7 @@ class CondensedQP(QPIteration):
         S_list: list[ca.MX] = []
         s_list: list[ca.MX] = []
         for k in range(N):
-            head = [ca.mtimes(pc.A[k], S_list[-1][:, :k * nu])] if k > 0 else []
+            head = [ca.mtimes(pc.A[k], S_list[-1][:, : k * nu])] if k > 0 else []
             tail = [ca.MX(NX, (N - k - 1) * nu)] if k < N - 1 else []
             S_list.append(ca.horzcat(*head, pc.B[k], *tail))
             s_list.append(pc.r[k] if k == 0 else ca.mtimes(pc.A[k], s_list[-1]) + pc.r[k])
@@ -225,8 +268,8 @@ class CondensedQP(QPIteration):
         q = ca.mtimes(WS.T, s_all - ca.vec(pc.ref[:, 1:]))
         D = np.zeros(((N - 1) * nu, n_u))  # -dT <= T_k - T_{k-1} <= dT   (9e)
         for k in range(1, N):
-            D[(k - 1) * nu:k * nu, k * nu:(k + 1) * nu] = np.eye(nu)
-            D[(k - 1) * nu:k * nu, (k - 1) * nu:k * nu] = -np.eye(nu)
+            D[(k - 1) * nu : k * nu, k * nu : (k + 1) * nu] = np.eye(nu)
+            D[(k - 1) * nu : k * nu, (k - 1) * nu : k * nu] = -np.eye(nu)
         A: ca.MX = ca.MX(ca.DM(D))
         lbA: ca.MX = ca.MX(ca.DM(np.tile(-pc.dT, N - 1)))
         ubA: ca.MX = ca.MX(ca.DM(np.tile(pc.dT, N - 1)))
@@ -236,10 +279,14 @@ class CondensedQP(QPIteration):
             ubA = ca.vertcat(ubA, pc.d)
         lbu = ca.vertcat(pc.first_lb, ca.DM(np.tile(-pc.T_max, N - 1)))  # (9d)
         ubu = ca.vertcat(pc.first_ub, ca.DM(np.tile(pc.T_max, N - 1)))
-        data = ca.Function("condensed_qp_data", [pc.w_bar, pc.p],
-                           [ca.densify(H), q, ca.densify(A), lbA, ubA, lbu, ubu, S_all, s_all])
-        conic = _conic(solver, ca.Sparsity.dense(n_u, n_u),
-                       ca.Sparsity.dense(A.shape[0], n_u), options or {})
+        data = ca.Function(
+            "condensed_qp_data",
+            [pc.w_bar, pc.p],
+            [ca.densify(H), q, ca.densify(A), lbA, ubA, lbu, ubu, S_all, s_all],
+        )
+        conic = _conic(
+            solver, ca.Sparsity.dense(n_u, n_u), ca.Sparsity.dense(A.shape[0], n_u), options or {}
+        )
         self.n_z = n_u
 
         def build_w(U: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
@@ -256,9 +303,15 @@ class CondensedQP(QPIteration):
 class StageQP(QPIteration):
     """The stage-wise QP for HPIPM; see the module docstring."""
 
-    def __init__(self, ocp: TrackingOCP, solver: str = "hpipm",
-                 options: dict[str, Any] | None = None, *, shift: ca.Function | None = None,
-                 compile_data: bool = False) -> None:
+    def __init__(
+        self,
+        ocp: TrackingOCP,
+        solver: str = "hpipm",
+        options: dict[str, Any] | None = None,
+        *,
+        shift: ca.Function | None = None,
+        compile_data: bool = False,
+    ) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
         pc = _OCPPieces(ocp)
@@ -275,10 +328,10 @@ class StageQP(QPIteration):
         for k in range(N + 1):
             if k >= 1:
                 W = pc.P if k == N else pc.Q
-                h_diag[x_of[k]:x_of[k] + NX] = 2 * W
-                q[x_of[k]:x_of[k] + NX] = -2 * W * pc.ref[:, k]
+                h_diag[x_of[k] : x_of[k] + NX] = 2 * W
+                q[x_of[k] : x_of[k] + NX] = -2 * W * pc.ref[:, k]
             if k < N:
-                h_diag[u_of[k]:u_of[k] + nu] = 2 * pc.R
+                h_diag[u_of[k] : u_of[k] + nu] = 2 * pc.R
         H = ca.SX(ca.DM(ca.Sparsity.diag(n_z), h_diag))
         n_a = sum(nxs[1:]) + sum(ngs)
         A = ca.SX(n_a, n_z)
@@ -290,32 +343,33 @@ class StageQP(QPIteration):
         eye_x, eye_u = ca.DM.eye(NX), ca.DM.eye(nu)
         for k in range(N):  # HPIPM's row order: dynamics of stage k, then its rows
             nxt = x_of[k + 1]
-            A[row:row + NX, u_of[k]:u_of[k] + nu] = pc.B[k]
+            A[row : row + NX, u_of[k] : u_of[k] + nu] = pc.B[k]
             if k >= 1:
-                A[row:row + NX, x_of[k]:x_of[k] + NX] = pc.A[k]
-            A[row:row + NX, nxt:nxt + NX] = -eye_x
-            lba[row:row + NX] = -pc.r[k]
-            uba[row:row + NX] = -pc.r[k]
+                A[row : row + NX, x_of[k] : x_of[k] + NX] = pc.A[k]
+            A[row : row + NX, nxt : nxt + NX] = -eye_x
+            lba[row : row + NX] = -pc.r[k]
+            uba[row : row + NX] = -pc.r[k]
             row += NX
             if k + 1 < N:  # P_{k+1} = T_k
-                A[row:row + nu, u_of[k]:u_of[k] + nu] = eye_u
-                A[row:row + nu, nxt + NX:nxt + NX + nu] = -eye_u
+                A[row : row + nu, u_of[k] : u_of[k] + nu] = eye_u
+                A[row : row + nu, nxt + NX : nxt + NX + nu] = -eye_u
                 row += nu
             if k == 0 and ocp.contraction:  # c^T T_0 <= d   (9f)
-                A[row, u_of[0]:u_of[0] + nu] = pc.c.T
+                A[row, u_of[0] : u_of[0] + nu] = pc.c.T
                 lba[row] = -np.inf
                 uba[row] = pc.d
                 row += 1
             if k >= 1:  # -dT <= T_k - P_k <= dT   (9e)
-                A[row:row + nu, u_of[k]:u_of[k] + nu] = eye_u
-                A[row:row + nu, x_of[k] + NX:x_of[k] + NX + nu] = -eye_u
-                lba[row:row + nu] = -pc.dT
-                uba[row:row + nu] = pc.dT
+                A[row : row + nu, u_of[k] : u_of[k] + nu] = eye_u
+                A[row : row + nu, x_of[k] + NX : x_of[k] + NX + nu] = -eye_u
+                lba[row : row + nu] = -pc.dT
+                uba[row : row + nu] = pc.dT
                 row += nu
-            lbz[u_of[k]:u_of[k] + nu] = pc.first_lb if k == 0 else -pc.T_max  # (9d)
-            ubz[u_of[k]:u_of[k] + nu] = pc.first_ub if k == 0 else pc.T_max
-        data = ca.Function("stage_qp_data", [pc.w_bar, pc.p],
-                           [H, q, A, lba, uba, lbz, ubz]).expand()
+            lbz[u_of[k] : u_of[k] + nu] = pc.first_lb if k == 0 else -pc.T_max  # (9d)
+            ubz[u_of[k] : u_of[k] + nu] = pc.first_ub if k == 0 else pc.T_max
+        data = ca.Function(
+            "stage_qp_data", [pc.w_bar, pc.p], [H, q, A, lba, uba, lbz, ubz]
+        ).expand()
         to_w = np.empty(ocp.n_w, dtype=int)  # w = [z; x0][to_w]
         for k in range(N + 1):
             if k >= 1:
@@ -340,9 +394,15 @@ class StageQP(QPIteration):
 class SparseQP(QPIteration):
     """The multiple-shooting QP of :meth:`TrackingOCP.nlp`, linearised, for sparse conics."""
 
-    def __init__(self, ocp: TrackingOCP, solver: str = "osqp",
-                 options: dict[str, Any] | None = None, *, shift: ca.Function | None = None,
-                 compile_data: bool = False) -> None:
+    def __init__(
+        self,
+        ocp: TrackingOCP,
+        solver: str = "osqp",
+        options: dict[str, Any] | None = None,
+        *,
+        shift: ca.Function | None = None,
+        compile_data: bool = False,
+    ) -> None:
         self.solver_name = solver
         nlp = ocp.nlp()
         w, p, J, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
@@ -353,7 +413,8 @@ class SparseQP(QPIteration):
         g0 = ca.substitute(g, w, w_bar) - A_bar @ w_bar
         Hn = ca.SX(ca.evalf(H))
         data = ca.Function(
-            "sparse_qp_data", [w_bar, p],
+            "sparse_qp_data",
+            [w_bar, p],
             [Hn, q0, A_bar, ocp.lbg - g0, ocp.ubg - g0, ca.DM(ocp.lbx), ca.DM(ocp.ubx)],
         ).expand()
         conic = _conic(solver, Hn.sparsity(), A_bar.sparsity(), options or {})
@@ -365,8 +426,14 @@ class SparseQP(QPIteration):
         self._wrap(data, build_w, conic, ocp, compile_data, shift=shift)
 
 
-def make_qp(ocp: TrackingOCP, solver: str, options: dict[str, Any] | None = None, *,
-            shift: ca.Function | None = None, compile_data: bool = False) -> QPIteration:
+def make_qp(
+    ocp: TrackingOCP,
+    solver: str,
+    options: dict[str, Any] | None = None,
+    *,
+    shift: ca.Function | None = None,
+    compile_data: bool = False,
+) -> QPIteration:
     """The QP iteration for ``solver`` (a name from :data:`QP_SOLVERS` or ``"auto"``)."""
     name = resolve_qp_solver(solver, ocp.N)
     cls: type[CondensedQP | StageQP | SparseQP]
@@ -405,7 +472,10 @@ def compiled(fun: ca.Function) -> ca.Function:
         src = cache / f"{fun.name()}_{key}.c"
         src.write_text(code)
         tmp = lib.with_suffix(f".{os.getpid()}.tmp")
-        subprocess.run([cc, "-O2", "-fPIC", "-shared", str(src), "-o", str(tmp)],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [cc, "-O2", "-fPIC", "-shared", str(src), "-o", str(tmp)],
+            check=True,
+            capture_output=True,
+        )
         tmp.replace(lib)
     return ca.external(fun.name(), str(lib))

@@ -113,8 +113,9 @@ class RealTimeLMPC(LMPCBase):
         self.qp_solver = resolve_qp_solver(qp_solver, horizon)
         self.max_sqp_iterations = int(max_sqp_iterations)
         self.sqp_tol = float(sqp_tol)
-        self.qp = make_qp(self.ocp, self.qp_solver, qp_options, shift=self._shift,
-                          compile_data=compile_qp_data)
+        self.qp = make_qp(
+            self.ocp, self.qp_solver, qp_options, shift=self._shift, compile_data=compile_qp_data
+        )
         scale = np.ones(self.ocp.n_w)
         for idx in self.ocp._u_index:
             scale[idx] = limits.magnitude
@@ -131,8 +132,7 @@ class RealTimeLMPC(LMPCBase):
                 w = qp(self._w, p, shifted=True)
                 iterations = 1
             else:
-                w = self.ocp.pack(*self.auxiliary_rollout(problem.state, problem.ref,
-                                                          problem.T_h))
+                w = self.ocp.pack(*self.auxiliary_rollout(problem.state, problem.ref, problem.T_h))
                 iterations = 0
             converged = False
             while iterations < self.max_sqp_iterations:

@@ -1,0 +1,76 @@
+"""The benchmark command: smoke run, JSON output, argument errors, exponent fit."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from auv_lmpc.bench import BenchRow, dompc_available, fit_exponents
+from auv_lmpc.cli import app
+
+runner = CliRunner()
+
+
+def test_bench_smoke_runs_and_writes_json(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    result = runner.invoke(app, ["bench", "--smoke", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "median" in result.output
+    data = json.loads(out.read_text())
+    rows = {r["mode"]: r for r in data["rows"]}
+    expected = {"ipopt", "sqp", "rti"} | ({"do-mpc"} if dompc_available() else set())
+    assert set(rows) == expected
+    assert data["machine"]["nproc"] >= 1
+    for r in rows.values():
+        assert r["case"] == "case1" and r["horizon"] == 7 and r["steps"] == 5
+        assert r["fallbacks"] == 0 and r["limit_violations"] == 0
+        assert 0 < r["step_median_ms"] <= r["step_p95_ms"] <= r["step_max_ms"]
+        assert abs(r["max_position_error_diff_m"]) < 0.01
+    if "do-mpc" in rows:  # the same OCP through do-mpc gives the same closed loop
+        assert rows["do-mpc"]["max_position_error_diff_m"] < 1e-4
+
+
+def test_bench_rejects_unknown_mode_and_solver() -> None:
+    result = runner.invoke(app, ["bench", "--smoke", "--mode", "warp"])
+    assert result.exit_code == 2
+    assert "--mode" in result.output and "Traceback" not in result.output
+    result = runner.invoke(app, ["bench", "--smoke", "--mode", "rti", "--qp-solver", "cplex"])
+    assert result.exit_code == 2
+    assert "--qp-solver" in result.output
+
+
+def test_bench_rejects_unknown_case() -> None:
+    result = runner.invoke(app, ["bench", "--case", "nowhere.toml", "--mode", "rti"])
+    assert result.exit_code == 2
+
+
+def _row(N: int, ms: float) -> BenchRow:
+    return BenchRow(
+        case="c",
+        horizon=N,
+        mode="rti",
+        qp_solver="x",
+        steps=1,
+        build_s=0.0,
+        step_median_ms=ms,
+        step_p95_ms=ms,
+        step_max_ms=ms,
+        solver_median_ms=ms,
+        iterations_median=1,
+        iae_position=1.0,
+        iae_rel_exact_pct=None,
+        max_position_error_diff_m=None,
+        fallbacks=0,
+        limit_violations=0,
+    )
+
+
+@pytest.mark.parametrize("b", [1.0, 2.0])
+def test_exponent_fit_recovers_a_power_law(b: float) -> None:
+    rows = [_row(N, 0.01 * N**b) for N in (5, 10, 20, 40, 80)]
+    assert fit_exponents(rows)["rti (x)"] == pytest.approx(b, abs=1e-9)
+    assert np.isfinite(fit_exponents(rows)["rti (x)"])
