@@ -74,3 +74,23 @@ def test_exponent_fit_recovers_a_power_law(b: float) -> None:
     rows = [_row(N, 0.01 * N**b) for N in (5, 10, 20, 40, 80)]
     assert fit_exponents(rows)["rti (x)"] == pytest.approx(b, abs=1e-9)
     assert np.isfinite(fit_exponents(rows)["rti (x)"])
+
+
+def test_missing_do_mpc_is_skipped_with_a_note(monkeypatch: pytest.MonkeyPatch) -> None:
+    import auv_lmpc.bench as bench
+
+    monkeypatch.setattr(bench, "dompc_available", lambda: False)
+    report = bench.run_bench(cases=["case1"], horizons=[3], modes=["rti", "do-mpc"], duration=0.6)
+    assert [r.mode for r in report.rows] == ["rti"]
+    assert any("do-mpc is not installed" in n for n in report.notes)
+
+
+def test_package_does_not_import_do_mpc() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, auv_lmpc.cli, auv_lmpc.bench, auv_lmpc.scenario; "
+        "sys.exit(int('do_mpc' in sys.modules))"
+    )
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
