@@ -142,27 +142,38 @@ class LMPCConfig(BaseModel):
                 f"controller.R: needs {params.n_thrusters} entries (one per thruster of "
                 f"vehicle {params.name!r}), got {len(self.R)}"
             )
-        common: dict[str, Any] = {
-            "sampling_period": self.sampling_period,
-            "horizon": self.horizon,
-            "weights": OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P)),
-            "limits": self.limits(params),
-            "contraction": self.kind == "lmpc",
-            "rk4_substeps": self.rk4_substeps,
-            "name": self.kind,
-        }
         law = BacksteppingLaw(params, self.gains)
+        weights = OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P))
         if self.solver == "ipopt":
             return DynamicLMPC(
-                params, reference, law, **common,
-                solver_options={"ipopt.max_iter": self.ipopt.max_iter,
-                                "ipopt.tol": self.ipopt.tol},
+                params,
+                reference,
+                law,
+                sampling_period=self.sampling_period,
+                horizon=self.horizon,
+                weights=weights,
+                limits=self.limits(params),
+                contraction=self.kind == "lmpc",
+                rk4_substeps=self.rk4_substeps,
+                solver_options={"ipopt.max_iter": self.ipopt.max_iter, "ipopt.tol": self.ipopt.tol},
+                name=self.kind,
             )
         return RealTimeLMPC(
-            params, reference, law, **common,
-            mode=self.solver, qp_solver=self.qp.solver,
-            max_sqp_iterations=self.qp.max_sqp_iterations, sqp_tol=self.qp.sqp_tol,
+            params,
+            reference,
+            law,
+            sampling_period=self.sampling_period,
+            horizon=self.horizon,
+            weights=weights,
+            limits=self.limits(params),
+            contraction=self.kind == "lmpc",
+            rk4_substeps=self.rk4_substeps,
+            mode=self.solver,
+            qp_solver=self.qp.solver,
+            max_sqp_iterations=self.qp.max_sqp_iterations,
+            sqp_tol=self.qp.sqp_tol,
             compile_qp_data=self.qp.compile,
+            name=self.kind,
         )
 
     def limits(self, params: VehicleParams) -> InputLimits:
