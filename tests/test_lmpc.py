@@ -128,3 +128,27 @@ def test_simulator_refuses_an_inadmissible_command(falcon):
             state0=np.zeros(6),
             duration=1.0,
         )
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_auxiliary_clipping_is_recorded(case_runs, case):
+    """Each step records whether T_h was clipped; where it was not, B T_h = tau_h."""
+    run = case_runs[case]
+    sat = run.result.saturated
+    assert sat is not None and np.all(np.isin(sat, (0.0, 1.0)))
+    assert sat[:10].sum() > 0  # the seed's starts are outside the unsaturated region
+    assert sat[-50:].sum() == 0  # converged: the auxiliary thrust is admissible as is
+    assert run.metrics["saturated_steps"] == int(sat.sum())
+
+
+def test_auxiliary_rollout_stays_finite_from_a_far_start(falcon):
+    sc = load_scenario("case1")
+    ref = sc.build_reference()
+    ctrl = sc.build_controller(ref)
+    ctrl.reset(0.0, sc.initial_state.state, np.zeros(4))
+    far = np.array([3.0, -3.0, 2.0, 3.5, -3.0, 25.0])  # fast spin: RK4 at 0.2 s is unstable
+    problem = ctrl.prepare(0.0, far)
+    X, U = ctrl.auxiliary_rollout(problem.state, problem.ref, problem.T_h)
+    assert np.all(np.isfinite(X)) and np.all(np.isfinite(U))
+    step = ctrl.step(0.0, far)
+    assert ctrl.limits.admissible(step.command, np.zeros(4), tol=0.0)

@@ -54,8 +54,10 @@ class SimulationResult:
     status : ``(n,)`` :class:`StepStatus` values
     solve_time_s, iterations, contraction_margin, lyapunov : ``(n,)`` per-step records
         (``nan`` where a controller reports none)
-    saturated : ``(n,)`` 1.0 where an explicit law's input was clipped to the limits, 0.0
-        where it was not, ``nan`` where the controller does not report it
+    saturated : ``(n,)`` 1.0 where a law's input had to be clipped to the limits (for an
+        explicit law or a cascade's inner loop: the applied input; for an LMPC: its
+        auxiliary thrust ``T_h``, i.e. outside the region where the Lyapunov decrease is
+        guaranteed), 0.0 where it was not, ``nan`` where the controller does not report it
     controller, state_names, input_names : labels
     """
 

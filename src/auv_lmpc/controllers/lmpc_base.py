@@ -53,6 +53,9 @@ class StepProblem:
     T_h : admissible auxiliary thrust (N)
     c, d : the normalised contraction row ``c^T T_0 <= d``
     p : the OCP parameter vector
+    aux_clipped : whether ``B^+ tau_h`` had to be clipped to the thrust or rate box; where
+        it was not, ``B T_h = tau_h`` and the contraction gives the Lyapunov decrease of
+        docs/theory.md §7 (recorded per step as ``saturated``)
     """
 
     state: np.ndarray
@@ -62,6 +65,7 @@ class StepProblem:
     c: np.ndarray
     d: float
     p: np.ndarray
+    aux_clipped: bool = False
 
 
 @dataclass(frozen=True)
@@ -237,13 +241,13 @@ class LMPCBase:
         # Bring the reference heading within pi of the vehicle's (the error is wrapped).
         x_ref[:, 2] += 2 * np.pi * np.round((state[2] - x_ref[0, 2]) / (2 * np.pi))
         aux = self.law.evaluate(state, ref, 0)
-        T_h, _ = auxiliary_thrust(self.params, aux.tau, self._T_prev, self.limits)
+        T_h, aux_clipped = auxiliary_thrust(self.params, aux.tau, self._T_prev, self.limits)
         c_raw = self._B_T @ aux.sigma
         scale = float(np.sqrt(c_raw @ c_raw))
         c = c_raw / scale if scale > 1e-12 else np.zeros_like(c_raw)
         d = float(c @ T_h)
         p = self.ocp.parameters(state, self._T_prev, x_ref, c, d)
-        return StepProblem(state, ref, aux, T_h, c, d, p)
+        return StepProblem(state, ref, aux, T_h, c, d, p, aux_clipped)
 
     def _finish(
         self, problem: StepProblem, outcome: SolveOutcome, solve_time: float
@@ -266,7 +270,11 @@ class LMPCBase:
             iterations=outcome.iterations,
             contraction_margin=margin,
             solver_message=outcome.message,
-            extras={"V": problem.aux.V, "solver_time_s": outcome.solver_time_s},
+            extras={
+                "V": problem.aux.V,
+                "solver_time_s": outcome.solver_time_s,
+                "saturated": float(problem.aux_clipped),
+            },
         )
 
     def check(self, problem: StepProblem, outcome: SolveOutcome) -> tuple[np.ndarray, StepStatus]:
@@ -313,19 +321,26 @@ class LMPCBase:
         """Roll the predictor out under the admissible auxiliary law over the horizon.
 
         The first move is ``T_h``; later moves re-evaluate ``h`` on the predicted state
-        and clip to the limits around the previous move, so the sequence is feasible.
+        and clip to the limits around the previous move, so the sequence is feasible. If
+        the RK4 predictor leaves the finite numbers (a far start, where the fixed step is
+        unstable), the rest of the guess holds the last finite state and move.
         """
         ocp = self.ocp
         X = np.empty((ocp.N + 1, NX))
         U = np.empty((ocp.N, self.params.n_thrusters))
         X[0] = state
         prev = T_h
-        for i in range(ocp.N):
-            if i == 0:
-                U[0] = T_h
-            else:
-                aux = self.law.evaluate(X[i], ref, i)
-                U[i], _ = auxiliary_thrust(self.params, aux.tau, prev, self.limits)
-            prev = U[i]
-            X[i + 1] = ocp.F(X[i], U[i]).full().reshape(-1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            for i in range(ocp.N):
+                if i == 0:
+                    U[0] = T_h
+                else:
+                    aux = self.law.evaluate(X[i], ref, i)
+                    U[i], _ = auxiliary_thrust(self.params, aux.tau, prev, self.limits)
+                prev = U[i]
+                X[i + 1] = ocp.F(X[i], U[i]).full().reshape(-1)
+                if not np.all(np.isfinite(X[i + 1])):
+                    X[i + 1 :] = X[i]
+                    U[i + 1 :] = U[i]
+                    break
         return X, U
