@@ -24,15 +24,16 @@ error and error input at node ``i``.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from auv_lmpc.controllers.base import ControlStep, StepStatus
-from auv_lmpc.controllers.lmpc import DEFAULT_IPOPT_OPTIONS
+from auv_lmpc.controllers.ipopt import Multipliers, ipopt_solver, solve_ipopt
+from auv_lmpc.controllers.lmpc_base import accept_or_fall_back
 from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.controllers.transcription import MultipleShootingOCP
 from auv_lmpc.integrators import rk4_step
 from auv_lmpc.kinematic import KinematicLaw, tracking_error
 from auv_lmpc.limits import InputLimits
@@ -51,10 +52,13 @@ def unicycle(eta: Any, command: Any) -> Any:
     return ca.vertcat(command[0] * ca.cos(eta[2]), command[0] * ca.sin(eta[2]), command[1])
 
 
-class KinematicOCP:
+class KinematicOCP(MultipleShootingOCP):
     """Multiple-shooting transcription of the kinematic tracking problem (eq. 11).
 
-    Parameters ``p = [eta_0, U_prev, eta_d(0..N), v_d(0..N-1), w_d(0..N-1), c, d]``.
+    Parameters ``p = [eta_0, U_prev, eta_d(0..N), v_d(0..N-1), w_d(0..N-1), c, d]``; the
+    layout of ``w``, ``p`` and ``g`` is that of
+    :class:`~auv_lmpc.controllers.transcription.MultipleShootingOCP` with the extra
+    parameters ``v_d``, ``w_d``.
 
     Parameters
     ----------
@@ -82,82 +86,42 @@ class KinematicOCP:
         contraction: bool = True,
         rk4_substeps: int = 1,
     ) -> None:
-        self.N = N = int(horizon)
+        N = int(horizon)
         self.delta = float(sampling_period)
-        self.contraction = contraction
         eta = ca.SX.sym("eta", NX)
         U = ca.SX.sym("U", NU)
         eta_next = rk4_step(unicycle, eta, U, self.delta, rk4_substeps)
-        self.F = ca.Function("F_unicycle", [eta, U], [eta_next])
-
-        p_x0 = ca.SX.sym("eta0", NX)
-        p_prev = ca.SX.sym("U_prev", NU)
-        p_ref = ca.SX.sym("eta_d", NX, N + 1)
-        p_vd = ca.SX.sym("v_d", N)
-        p_wd = ca.SX.sym("w_d", N)
-        p_c = ca.SX.sym("c", NU)
-        p_d = ca.SX.sym("d", 1)
-        self.p = ca.vertcat(p_x0, p_prev, ca.vec(p_ref), p_vd, p_wd, p_c, p_d)
-
+        F = ca.Function("F_unicycle", [eta, U], [eta_next])
         Q, R, P = (np.asarray(v, dtype=float) for v in (weights.Q, weights.R, weights.P))
-        Xs = [ca.SX.sym(f"X{i}", NX) for i in range(N + 1)]
-        Us = [ca.SX.sym(f"U{i}", NU) for i in range(N)]
-        w: list[ca.SX] = []
-        g: list[ca.SX] = []
-        lbg: list[np.ndarray] = []
-        ubg: list[np.ndarray] = []
-        J: Any = 0
-        self._x_index: list[np.ndarray] = []
-        self._u_index: list[np.ndarray] = []
-        offset = 0
-        for i in range(N):
-            w += [Xs[i], Us[i]]
-            self._x_index.append(np.arange(offset, offset + NX))
-            self._u_index.append(np.arange(offset + NX, offset + NX + NU))
-            offset += NX + NU
-            if i == 0:
-                g.append(Xs[0] - p_x0)
-                lbg.append(np.zeros(NX))
-                ubg.append(np.zeros(NX))
-            prev = p_prev if i == 0 else Us[i - 1]
-            g.append(Us[i] - prev)
-            lbg.append(-limits.step)
-            ubg.append(limits.step)
-            if i == 0 and contraction:
-                g.append(ca.dot(p_c, Us[0]) - p_d)
-                lbg.append(np.array([-np.inf]))
-                ubg.append(np.array([0.0]))
-            g.append(self.F(Xs[i], Us[i]) - Xs[i + 1])
-            lbg.append(np.zeros(NX))
-            ubg.append(np.zeros(NX))
-            x_e = self._error(Xs[i], p_ref[:, i])
-            u_e = ca.vertcat(p_vd[i] * ca.cos(x_e[2]) - Us[i][0], p_wd[i] - Us[i][1])
-            J += ca.sum1(ca.DM(Q) * x_e**2) + ca.sum1(ca.DM(R) * u_e**2)
-        w.append(Xs[N])
-        self._x_index.append(np.arange(offset, offset + NX))
-        J += ca.sum1(ca.DM(P) * self._error(Xs[N], p_ref[:, N]) ** 2)
 
-        self.w = ca.vertcat(*w)
-        self.J = J
-        self.g = ca.vertcat(*g)
-        self.lbg = np.concatenate(lbg)
-        self.ubg = np.concatenate(ubg)
-        self.n_w = int(self.w.numel())
-        self.lbx = np.full(self.n_w, -np.inf)
-        self.ubx = np.full(self.n_w, np.inf)
-        for idx in self._u_index:
-            self.lbx[idx] = -limits.magnitude
-            self.ubx[idx] = limits.magnitude
+        def stage_cost(i: int, X: Any, U: Any, eta_d: Any, extra: dict[str, Any]) -> Any:
+            x_e = self._error(X, eta_d)
+            u_e = ca.vertcat(extra["v_d"][i] * ca.cos(x_e[2]) - U[0], extra["w_d"][i] - U[1])
+            return ca.sum1(ca.DM(Q) * x_e**2) + ca.sum1(ca.DM(R) * u_e**2)
+
+        def terminal_cost(X: Any, eta_d: Any) -> Any:
+            return ca.sum1(ca.DM(P) * self._error(X, eta_d) ** 2)
+
+        super().__init__(
+            F,
+            nx=NX,
+            nu=NU,
+            horizon=N,
+            limits=limits,
+            stage_cost=stage_cost,
+            terminal_cost=terminal_cost,
+            contraction=contraction,
+            extra_parameters=[("v_d", N), ("w_d", N)],
+            state_name="eta",
+            input_name="U",
+            reference_name="eta_d",
+        )
 
     @staticmethod
     def _error(eta: Any, eta_d: Any) -> Any:
         d = eta_d - eta
         c, s = ca.cos(eta[2]), ca.sin(eta[2])
         return ca.vertcat(c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
-
-    def nlp(self) -> dict[str, Any]:
-        """The NLP as a dict for :func:`casadi.nlpsol`."""
-        return {"x": self.w, "p": self.p, "f": self.J, "g": self.g}
 
     def parameters(
         self,
@@ -171,34 +135,8 @@ class KinematicOCP:
     ) -> np.ndarray:
         """Stack the parameter vector (``eta_d`` has shape ``(N + 1, 3)``)."""
         N = self.N
-        return np.concatenate(
-            [
-                np.asarray(eta0, float),
-                np.asarray(U_prev, float),
-                np.asarray(eta_d, float).reshape(-1),
-                np.asarray(v_d, float)[:N],
-                np.asarray(w_d, float)[:N],
-                np.asarray(c, float),
-                [float(d)],
-            ]
-        )
-
-    def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Decision vector from poses ``(N + 1, 3)`` and commands ``(N, 2)``."""
-        w = np.empty(self.n_w)
-        for i, idx in enumerate(self._x_index):
-            w[idx] = X[i]
-        for i, idx in enumerate(self._u_index):
-            w[idx] = U[i]
-        return w
-
-    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Poses ``(N + 1, 3)`` and commands ``(N, 2)`` from a decision vector."""
-        w = np.asarray(w, dtype=float).reshape(-1)
-        return (
-            np.stack([w[idx] for idx in self._x_index]),
-            np.stack([w[idx] for idx in self._u_index]),
-        )
+        extra = (np.asarray(v_d, float)[:N], np.asarray(w_d, float)[:N])
+        return self.stack_parameters(eta0, U_prev, eta_d, c, d, extra)
 
     def step_pose(self, eta: np.ndarray, U: np.ndarray) -> np.ndarray:
         """One predictor step."""
@@ -264,12 +202,10 @@ class KinematicLMPC:
             contraction=contraction,
             rk4_substeps=rk4_substeps,
         )
-        opts = {**DEFAULT_IPOPT_OPTIONS, **(solver_options or {})}
-        opts["expand"] = True
-        self.solver = ca.nlpsol("lmpc_kinematic", "ipopt", self.ocp.nlp(), opts)
+        self.solver = ipopt_solver("lmpc_kinematic", self.ocp, solver_options)
+        self._shift = self.ocp.shift_function()
         self._w: np.ndarray | None = None
-        self._lam_g: np.ndarray | None = None
-        self._lam_x: np.ndarray | None = None
+        self._warm: Multipliers | None = None
         self._prev = np.zeros(NU)
         self._clipped = 0
         self._ref_max = np.zeros(2)
@@ -281,7 +217,7 @@ class KinematicLMPC:
 
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
         """Forget the warm start; ``command0`` is ``[v, w]`` applied before ``t0``."""
-        self._w = self._lam_g = self._lam_x = None
+        self._w, self._warm = None, None
         self._prev = np.asarray(command0, dtype=float).reshape(-1)[:NU].copy()
         self._clipped = 0
         self._ref_max = np.zeros(2)
@@ -317,46 +253,38 @@ class KinematicLMPC:
         d = float(c @ U_h)
         p = ocp.parameters(eta, self._prev, eta_d, v_d, w_d, c, d)
 
-        args: dict[str, Any] = {
-            "x0": self._initial_guess(eta, ref, eta_d, U_h),
-            "p": p,
-            "lbx": ocp.lbx,
-            "ubx": ocp.ubx,
-            "lbg": ocp.lbg,
-            "ubg": ocp.ubg,
-        }
-        if self._lam_g is not None:
-            args["lam_g0"], args["lam_x0"] = self._lam_g, self._lam_x
-        tic = time.perf_counter()
-        sol = self.solver(**args)
-        solve_time = time.perf_counter() - tic
-        stats = self.solver.stats()
-        w_opt = np.asarray(sol["x"]).reshape(-1)
+        answer = solve_ipopt(
+            self.solver, ocp, self._initial_guess(eta, ref, eta_d, U_h), p, self._warm
+        )
+        w_opt = answer.w
         _, U = ocp.unpack(w_opt)
-        ok_solver = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w_opt)))
-        ok_limits = self.limits.admissible(U[0], self._prev, tol=LIMIT_TOL)
-        ok_contraction = (not self.contraction) or float(c @ U[0]) <= d + CONTRACTION_TOL
-        if ok_solver and ok_limits and ok_contraction:
-            command = self.limits.project(U[0], self._prev)
-            status = StepStatus.OPTIMAL
-            self._w = w_opt
-            self._lam_g = np.asarray(sol["lam_g"]).reshape(-1)
-            self._lam_x = np.asarray(sol["lam_x"]).reshape(-1)
+        command, status = accept_or_fall_back(
+            U[0],
+            U_h,
+            self._prev,
+            self.limits,
+            c,
+            d,
+            solver_ok=answer.success and bool(np.all(np.isfinite(w_opt))),
+            contraction=self.contraction,
+            limit_tol=LIMIT_TOL,
+            contraction_tol=CONTRACTION_TOL,
+        )
+        if status is StepStatus.OPTIMAL:
+            self._w, self._warm = w_opt, answer.multipliers
         else:
-            command = U_h
-            status = StepStatus.FALLBACK_SOLVER if not ok_solver else StepStatus.FALLBACK_INFEASIBLE
-            self._w = self._lam_g = self._lam_x = None
+            self._w, self._warm = None, None
         self._prev = command.copy()
         return ControlStep(
             command=command,
             status=status,
-            solve_time_s=solve_time,
-            iterations=int(stats.get("iter_count", 0)),
+            solve_time_s=answer.wall_time_s,
+            iterations=answer.iterations,
             contraction_margin=float(c @ (U_h - command)),
-            solver_message=str(stats.get("return_status", "")),
+            solver_message=answer.message,
             extras={
                 "V": aux.V,
-                "solver_time_s": float(stats.get("t_wall_total", solve_time)),
+                "solver_time_s": answer.solver_time_s,
                 "candidate_clipped": float(clipped),
             },
         )
@@ -364,14 +292,10 @@ class KinematicLMPC:
     def _initial_guess(
         self, eta: np.ndarray, ref: ReferenceSample, eta_d: np.ndarray, U_h: np.ndarray
     ) -> np.ndarray:
-        ocp = self.ocp
+        """The shifted previous solution, or the bounded-law roll-out if there is none."""
         if self._w is not None:
-            X, U = ocp.unpack(self._w)
-            U = np.vstack([U[1:], U[-1:]])
-            X = np.vstack([X[1:], ocp.step_pose(X[-1], U[-1]).reshape(1, -1)])
-            X[0] = eta
-            return ocp.pack(X, U)
-        return ocp.pack(*self.candidate_rollout(eta, ref, eta_d, U_h))
+            return self._shift(self._w, eta).full().reshape(-1)
+        return self.ocp.pack(*self.candidate_rollout(eta, ref, eta_d, U_h))
 
     def candidate_rollout(
         self, eta: np.ndarray, ref: ReferenceSample, eta_d: np.ndarray, U_h: np.ndarray

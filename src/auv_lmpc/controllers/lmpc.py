@@ -9,13 +9,15 @@ started from the shifted previous solution and multipliers.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
-import casadi as ca
-import numpy as np
-
 from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.controllers.ipopt import (
+    DEFAULT_IPOPT_OPTIONS,
+    Multipliers,
+    ipopt_solver,
+    solve_ipopt,
+)
 from auv_lmpc.controllers.lmpc_base import (
     CONTRACTION_TOL,
     LIMIT_TOL,
@@ -29,15 +31,6 @@ from auv_lmpc.reference import Reference
 from auv_lmpc.vehicle import VehicleParams
 
 __all__ = ["CONTRACTION_TOL", "DEFAULT_IPOPT_OPTIONS", "LIMIT_TOL", "DynamicLMPC"]
-
-DEFAULT_IPOPT_OPTIONS: dict[str, Any] = {
-    "ipopt.print_level": 0,
-    "ipopt.sb": "yes",
-    "ipopt.tol": 1e-8,
-    "ipopt.max_iter": 200,
-    "ipopt.mu_strategy": "adaptive",
-    "print_time": False,
-}
 
 
 class DynamicLMPC(LMPCBase):
@@ -103,39 +96,22 @@ class DynamicLMPC(LMPCBase):
             rk4_substeps=rk4_substeps,
             name=name,
         )
-        opts = {**DEFAULT_IPOPT_OPTIONS, **(solver_options or {})}
-        opts["expand"] = True
-        self.solver = ca.nlpsol("lmpc", "ipopt", self.ocp.nlp(), opts)
-        self._lam_g: np.ndarray | None = None
-        self._lam_x: np.ndarray | None = None
+        self.solver = ipopt_solver("lmpc", self.ocp, solver_options)
+        self._warm: Multipliers | None = None
 
     def _forget(self) -> None:
-        self._lam_g = self._lam_x = None
+        self._warm = None
 
     def _solve(self, problem: StepProblem) -> SolveOutcome:
-        ocp = self.ocp
-        args: dict[str, Any] = {
-            "x0": self.initial_guess(problem),
-            "p": problem.p,
-            "lbx": ocp.lbx,
-            "ubx": ocp.ubx,
-            "lbg": ocp.lbg,
-            "ubg": ocp.ubg,
-        }
-        if self._lam_g is not None:
-            args["lam_g0"], args["lam_x0"] = self._lam_g, self._lam_x
-        tic = time.perf_counter()
-        sol = self.solver(**args)
-        wall = time.perf_counter() - tic
-        stats = self.solver.stats()
-        success = bool(stats.get("success", False))
-        if success:
-            self._lam_g = np.asarray(sol["lam_g"]).reshape(-1)
-            self._lam_x = np.asarray(sol["lam_x"]).reshape(-1)
+        answer = solve_ipopt(
+            self.solver, self.ocp, self.initial_guess(problem), problem.p, self._warm
+        )
+        if answer.success:
+            self._warm = answer.multipliers
         return SolveOutcome(
-            w=np.asarray(sol["x"]).reshape(-1),
-            success=success,
-            message=str(stats.get("return_status", "")),
-            iterations=int(stats.get("iter_count", 0)),
-            solver_time_s=float(stats.get("t_wall_total", wall)),
+            w=answer.w,
+            success=answer.success,
+            message=answer.message,
+            iterations=answer.iterations,
+            solver_time_s=answer.solver_time_s,
         )

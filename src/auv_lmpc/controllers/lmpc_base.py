@@ -29,6 +29,7 @@ import numpy as np
 from auv_lmpc.backstepping import BacksteppingLaw, BacksteppingOutput, auxiliary_thrust
 from auv_lmpc.controllers.base import ControlStep, StepStatus
 from auv_lmpc.controllers.ocp import NX, OCPWeights, TrackingOCP
+from auv_lmpc.controllers.transcription import MultipleShootingOCP
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference, ReferenceSample
 from auv_lmpc.vehicle import VehicleParams
@@ -135,23 +136,55 @@ class ReferenceWindow:
         return ref, self._state[sl].copy()
 
 
-def shift_function(ocp: TrackingOCP) -> ca.Function:
-    """``w_guess = shift(w_prev, x0)``: the previous solution moved one sample ahead.
+def shift_function(ocp: MultipleShootingOCP) -> ca.Function:
+    """``w_guess = shift(w_prev, x0)``: the previous solution moved one sample ahead
+    (:meth:`~auv_lmpc.controllers.transcription.MultipleShootingOCP.shift_function`)."""
+    return ocp.shift_function()
 
-    ``X = [x0, X_2, ..., X_N, F(X_N, T_{N-1})]``, ``T = [T_1, ..., T_{N-1}, T_{N-1}]``
-    (one CasADi call instead of unpacking in Python).
+
+def accept_or_fall_back(
+    move: np.ndarray | None,
+    fallback: np.ndarray,
+    previous: np.ndarray,
+    limits: InputLimits,
+    c: np.ndarray,
+    d: float,
+    *,
+    solver_ok: bool,
+    contraction: bool,
+    limit_tol: float,
+    contraction_tol: float,
+) -> tuple[np.ndarray, StepStatus]:
+    """The input to apply and how it was obtained (step 4).
+
+    ``move`` (a solver's first move) is accepted only if ``solver_ok``, it is finite, it
+    lies within the magnitude and rate limits around ``previous`` up to ``limit_tol`` and,
+    if ``contraction``, satisfies ``c^T move <= d + contraction_tol``; it is then
+    projected exactly onto the limits. Otherwise ``fallback`` is returned with
+    :attr:`StepStatus.FALLBACK_SOLVER` (solver failed or non-finite answer) or
+    :attr:`StepStatus.FALLBACK_INFEASIBLE` (a check failed).
+
+    Examples
+    --------
+    >>> lim = InputLimits(np.array([1.0]), np.array([0.5]))
+    >>> kw = dict(solver_ok=True, contraction=True, limit_tol=1e-6, contraction_tol=1e-6)
+    >>> u, status = accept_or_fall_back(np.array([0.5 + 1e-9]), np.zeros(1), np.zeros(1),
+    ...                                 lim, np.array([1.0]), 1.0, **kw)
+    >>> u.tolist(), status.value
+    ([0.5], 'optimal')
+    >>> accept_or_fall_back(np.array([0.4]), np.zeros(1), np.zeros(1),
+    ...                     lim, np.array([1.0]), 0.0, **kw)[1].value
+    'fallback-infeasible'
     """
-    w = ca.SX.sym("w_prev", ocp.n_w)
-    x0 = ca.SX.sym("x0", NX)
-    X = [w[idx] for idx in ocp._x_index]
-    U = [w[idx] for idx in ocp._u_index]
-    X_new = [x0, *X[2:], ocp.F(X[-1], U[-1])]
-    U_new = [*U[1:], U[-1]]
-    parts: list[ca.SX] = []
-    for i in range(ocp.N):
-        parts += [X_new[i], U_new[i]]
-    parts.append(X_new[ocp.N])
-    return ca.Function("shift", [w, x0], [ca.vertcat(*parts)]).expand()
+    if not solver_ok or move is None or not np.all(np.isfinite(move)):
+        return fallback, StepStatus.FALLBACK_SOLVER
+    # InputLimits.admissible and .project with the box computed once.
+    lo, hi = limits.box(previous)
+    ok_limits = bool(np.all(lo - limit_tol <= move) and np.all(hi + limit_tol >= move))
+    ok_contraction = (not contraction) or float(c @ move) <= d + contraction_tol
+    if ok_limits and ok_contraction:
+        return np.minimum(np.maximum(move, lo), hi), StepStatus.OPTIMAL
+    return fallback, StepStatus.FALLBACK_INFEASIBLE
 
 
 class LMPCBase:
@@ -212,7 +245,7 @@ class LMPCBase:
             rk4_substeps=rk4_substeps,
         )
         self._window = ReferenceWindow(reference, sampling_period, horizon)
-        self._shift = shift_function(self.ocp)
+        self._shift = self.ocp.shift_function()
         self._B_T = np.ascontiguousarray(params.B.T)
         self._u0 = slice(int(self.ocp._u_index[0][0]), int(self.ocp._u_index[0][-1]) + 1)
         self._w: np.ndarray | None = None
@@ -286,20 +319,18 @@ class LMPCBase:
         the admissible auxiliary thrust ``T_h`` is returned.
         """
         w = outcome.w
-        if not outcome.success or w is None:
-            return problem.T_h, StepStatus.FALLBACK_SOLVER
-        T0 = w[self._u0]
-        if not np.all(np.isfinite(T0)):
-            return problem.T_h, StepStatus.FALLBACK_SOLVER
-        # InputLimits.admissible and .project with the box computed once.
-        lo, hi = self.limits.box(self._T_prev)
-        ok_limits = bool(np.all(lo - LIMIT_TOL <= T0) and np.all(hi + LIMIT_TOL >= T0))
-        ok_contraction = (not self.contraction) or float(problem.c @ T0) <= (
-            problem.d + CONTRACTION_TOL
+        return accept_or_fall_back(
+            None if w is None else w[self._u0],
+            problem.T_h,
+            self._T_prev,
+            self.limits,
+            problem.c,
+            problem.d,
+            solver_ok=outcome.success,
+            contraction=self.contraction,
+            limit_tol=LIMIT_TOL,
+            contraction_tol=CONTRACTION_TOL,
         )
-        if ok_limits and ok_contraction:
-            return np.minimum(np.maximum(T0, lo), hi), StepStatus.OPTIMAL
-        return problem.T_h, StepStatus.FALLBACK_INFEASIBLE
 
     # ------------------------------------------------------------------ step 3
     def _solve(self, problem: StepProblem) -> SolveOutcome:  # pragma: no cover - abstract
