@@ -8,7 +8,7 @@ message naming the field and exit code 2, never with a traceback.
 from __future__ import annotations
 
 import datetime as _dt
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
@@ -116,22 +116,30 @@ def load_or_exit(source: str) -> Scenario:
     raise AssertionError("unreachable")  # pragma: no cover
 
 
-def run_with_progress(scenario: Scenario, label: str | None = None) -> RunOutput:
-    """Run ``scenario`` under a progress bar."""
-    with Progress(
+def progress_bar(unit: str = "steps", *, remaining: bool = False) -> Progress:
+    """A console progress bar: description, bar, ``completed/total unit``, elapsed time
+    (and the estimated remaining time if ``remaining``)."""
+    columns: list[Any] = [
         TextColumn("[bold]{task.description}"),
         BarColumn(),
-        TextColumn("{task.completed}/{task.total} steps"),
+        TextColumn(f"{{task.completed}}/{{task.total}} {unit}"),
         TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        transient=False,
-    ) as progress:
-        task = progress.add_task(label or scenario.name, total=None)
+    ]
+    if remaining:
+        columns.append(TimeRemainingColumn())
+    return Progress(*columns, console=console)
 
-        def on_step(k: int, n: int) -> None:
-            progress.update(task, completed=k, total=n)
 
+def track(progress: Progress, label: str, total: int | None = None) -> Callable[[int, int], None]:
+    """A new task on ``progress`` and the ``(k, n)`` callback that advances it."""
+    task = progress.add_task(label, total=total)
+    return lambda k, n: progress.update(task, completed=k, total=n)
+
+
+def run_with_progress(scenario: Scenario, label: str | None = None) -> RunOutput:
+    """Run ``scenario`` under a progress bar."""
+    with progress_bar(remaining=True) as progress:
+        on_step = track(progress, label or scenario.name)
         with user_errors(scenario.name):
             return run_scenario(scenario, on_step=on_step)
     raise AssertionError("unreachable")  # pragma: no cover
@@ -236,17 +244,9 @@ def roa(
     sc = load_or_exit(scenario)
     with user_errors(scenario):
         settings = ROASettings(samples=samples, duration=duration, velocity=velocity, seed=seed)
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            TextColumn("{task.completed}/{task.total} starts"),
-            TimeElapsedColumn(),
-            console=console,
-        ) as progress:
-            task = progress.add_task(f"{sc.name}: level search, then starts", total=samples)
-            region = estimate_region(
-                sc, settings, on_start=lambda k, n: progress.update(task, completed=k, total=n)
-            )
+        with progress_bar("starts") as progress:
+            on_start = track(progress, f"{sc.name}: level search, then starts", samples)
+            region = estimate_region(sc, settings, on_start=on_start)
     out_dir = out if out is not None else default_out_dir(f"{sc.name}-roa")
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = roa_summary(region, sc.name, settings)
@@ -285,17 +285,10 @@ def compare(
         kinds = parse_controllers(controllers)
     sc = load_or_exit(scenario)
     out_dir = out if out is not None else default_out_dir(f"{sc.name}-compare")
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} steps"),
-        TimeElapsedColumn(),
-        console=console,
-    ) as progress:
+    with progress_bar() as progress:
 
         def on_run(kind: str) -> Any:
-            task = progress.add_task(f"{sc.name} — {kind}", total=None)
-            return lambda k, n: progress.update(task, completed=k, total=n)
+            return track(progress, f"{sc.name} — {kind}")
 
         with user_errors(sc.name):
             comparison = run_comparison(sc, kinds, on_run=on_run)
@@ -327,17 +320,10 @@ def reproduce(
     from auv_lmpc.reproduce import reproduce as run_reproduce
 
     out_dir = out if out is not None else default_out_dir("reproduce")
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} steps"),
-        TimeElapsedColumn(),
-        console=console,
-    ) as progress:
+    with progress_bar() as progress:
 
         def on_run(case: str, key: str) -> Any:
-            task = progress.add_task(f"{case} — {key}", total=None)
-            return lambda k, n: progress.update(task, completed=k, total=n)
+            return track(progress, f"{case} — {key}")
 
         run_reproduce(out_dir, on_run=on_run)
     console.print(f"figures and report written to [bold]{out_dir}[/bold] (report.md, report.html)")

@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.controllers.ipopt import DEFAULT_IPOPT_OPTIONS
 from auv_lmpc.controllers.lmpc_base import LMPCBase, SolveOutcome, StepProblem
 from auv_lmpc.controllers.ocp import NX, OCPWeights
 from auv_lmpc.limits import InputLimits
@@ -61,8 +62,13 @@ def import_do_mpc() -> Any:
 class DoMPCLMPC(LMPCBase):
     """The dynamic LMPC with its OCP solved by do-mpc (see the module docstring).
 
-    Parameters are those of :class:`~auv_lmpc.controllers.lmpc.DynamicLMPC`;
-    ``ipopt_tol`` and ``ipopt_max_iter`` go to do-mpc's IPOPT.
+    Parameters
+    ----------
+    params, reference, law, sampling_period, horizon, weights, limits, contraction,
+    rk4_substeps, name
+        As for :class:`~auv_lmpc.controllers.lmpc_base.LMPCBase`.
+    ipopt_tol, ipopt_max_iter
+        Tolerance and iteration limit of do-mpc's IPOPT.
     """
 
     def __init__(
@@ -114,12 +120,9 @@ class DoMPCLMPC(LMPCBase):
         mpc.settings.n_robust = 0
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": False,
+            **DEFAULT_IPOPT_OPTIONS,
             "ipopt.tol": ipopt_tol,
             "ipopt.max_iter": ipopt_max_iter,
-            "ipopt.mu_strategy": "adaptive",
         }
         err = x - x_ref
         errN = x - x_ref_N

@@ -211,17 +211,28 @@ MPC4AMVs gains (all ones), which the LMPC uses as its auxiliary law, give 28.8 /
 because ``Kp = 1 N/m`` is a negligible spring for a 284 kg vehicle."""
 
 
-class BacksteppingConfig(BaseModel):
-    """The backstepping law alone, allocated with ``B^+`` and clipped to the thrust and
-    rate limits (``kind = "backstepping"``)."""
+class _ForceLawConfig(BaseModel):
+    """Settings shared by the explicit thrust laws (backstepping, PID): sampling period
+    and thrust limits."""
 
     model_config = _STRICT
-    kind: Literal["backstepping"] = "backstepping"
+    kind: str
     sampling_period: PositiveFloat = 0.2
     thrust_max: PositiveFloat | None = Field(
         default=None, description="N per thruster; default: the vehicle file's limit"
     )
     thrust_rate_max: PositiveFloat = Field(default=1000.0, description="N/s per thruster")
+
+    def limits(self, params: VehicleParams) -> InputLimits:
+        """Thrust magnitude and per-step limits."""
+        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
+
+
+class BacksteppingConfig(_ForceLawConfig):
+    """The backstepping law alone, allocated with ``B^+`` and clipped to the thrust and
+    rate limits (``kind = "backstepping"``)."""
+
+    kind: Literal["backstepping"] = "backstepping"
     gains: BacksteppingGains = TUNED_BACKSTEPPING_GAINS
 
     def build(self, params: VehicleParams, reference: Reference) -> Controller:
@@ -235,21 +246,11 @@ class BacksteppingConfig(BaseModel):
             name=self.kind,
         )
 
-    def limits(self, params: VehicleParams) -> InputLimits:
-        """Thrust magnitude and per-step limits."""
-        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
 
-
-class PIDConfig(BaseModel):
+class PIDConfig(_ForceLawConfig):
     """Nonlinear PID + reference feed-forward with anti-windup (``kind = "pid"``)."""
 
-    model_config = _STRICT
     kind: Literal["pid"] = "pid"
-    sampling_period: PositiveFloat = 0.2
-    thrust_max: PositiveFloat | None = Field(
-        default=None, description="N per thruster; default: the vehicle file's limit"
-    )
-    thrust_rate_max: PositiveFloat = Field(default=1000.0, description="N/s per thruster")
     gains: PIDGains = PIDGains()
 
     def build(self, params: VehicleParams, reference: Reference) -> Controller:
@@ -262,10 +263,6 @@ class PIDConfig(BaseModel):
             limits=self.limits(params),
             name=self.kind,
         )
-
-    def limits(self, params: VehicleParams) -> InputLimits:
-        """Thrust magnitude and per-step limits."""
-        return _thrust_limits(params, self.thrust_max, self.thrust_rate_max, self.sampling_period)
 
 
 class InnerLoopConfig(BaseModel):

@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from auv_lmpc.backstepping import BacksteppingLaw, auxiliary_thrust
-from auv_lmpc.controllers.base import ControlStep, StepStatus
+from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.controllers.base import AllocatedForceLaw, ControlStep
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference
 from auv_lmpc.vehicle import VehicleParams
 
 
-class BacksteppingController:
+class BacksteppingController(AllocatedForceLaw):
     """Saturated backstepping tracking controller (no optimiser).
 
     Parameters
@@ -62,26 +62,13 @@ class BacksteppingController:
         limits: InputLimits,
         name: str = "backstepping",
     ) -> None:
-        self.name = name
-        self.params = params
-        self.reference = reference
+        super().__init__(
+            params, reference, sampling_period=sampling_period, limits=limits, name=name
+        )
         self.law = law
-        self.sampling_period = float(sampling_period)
-        self.limits = limits
-        self._T_prev = np.zeros(params.n_thrusters)
-
-    def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
-        """Start from the thrust ``command0`` applied before ``t0``."""
-        self._T_prev = np.asarray(command0, dtype=float).copy()
 
     def step(self, t: float, state: np.ndarray) -> ControlStep:
         """``T = clip(B^+ tau_h(x))`` to the thrust and rate limits."""
         ref = self.reference.evaluate([t])
         aux = self.law.evaluate(np.asarray(state, dtype=float), ref, 0)
-        T, saturated = auxiliary_thrust(self.params, aux.tau, self._T_prev, self.limits)
-        self._T_prev = T.copy()
-        return ControlStep(
-            command=T,
-            status=StepStatus.LAW,
-            extras={"V": aux.V, "saturated": 1.0 if saturated else 0.0},
-        )
+        return self._hold(aux.tau, {"V": aux.V})[0]

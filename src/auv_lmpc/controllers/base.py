@@ -1,4 +1,5 @@
-"""The small interface every controller implements, and the record of one step."""
+"""The small interface every controller implements, the record of one step, and the
+shared part of the explicit thrust laws (allocate, clip, hold)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from auv_lmpc.backstepping import auxiliary_thrust
 from auv_lmpc.limits import InputLimits
+from auv_lmpc.reference import Reference
+from auv_lmpc.vehicle import VehicleParams
 
 
 class StepStatus(StrEnum):
@@ -75,3 +79,58 @@ class Controller(Protocol):
     def step(self, t: float, state: np.ndarray) -> ControlStep:
         """Return the input to hold over ``[t, t + sampling_period)``."""
         ...
+
+
+class AllocatedForceLaw:
+    """Base of the explicit laws that compute a force ``tau`` and command thrusts.
+
+    Each step allocates ``tau`` with ``T = B^+ tau``, clips it to the thrust box
+    intersected with the rate box around the previous thrust and records whether the
+    clip changed it in ``ControlStep.extras["saturated"]`` (1.0 or 0.0). Subclasses
+    compute ``tau`` and call :meth:`_hold`.
+
+    Parameters
+    ----------
+    params
+        Nominal vehicle parameters (the allocation ``B^+``).
+    reference
+        The reference trajectory.
+    sampling_period
+        ``delta`` (s); the thrust is held over each period.
+    limits
+        Thrust magnitude (N) and per-sample step (N) limits.
+    name
+        Label used in results.
+    """
+
+    def __init__(
+        self,
+        params: VehicleParams,
+        reference: Reference,
+        *,
+        sampling_period: float,
+        limits: InputLimits,
+        name: str,
+    ) -> None:
+        self.name = name
+        self.params = params
+        self.reference = reference
+        self.sampling_period = float(sampling_period)
+        self.limits = limits
+        self._T_prev = np.zeros(params.n_thrusters)
+
+    def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
+        """Start from the thrust ``command0`` applied before ``t0``."""
+        self._T_prev = np.asarray(command0, dtype=float).copy()
+
+    def _hold(self, tau: np.ndarray, extras: dict[str, float]) -> tuple[ControlStep, bool]:
+        """Allocate and clip ``tau``, remember the thrust; the step (``extras`` then
+        ``saturated``) and whether the clip changed the allocated thrust."""
+        T, saturated = auxiliary_thrust(self.params, tau, self._T_prev, self.limits)
+        self._T_prev = T.copy()
+        step = ControlStep(
+            command=T,
+            status=StepStatus.LAW,
+            extras={**extras, "saturated": 1.0 if saturated else 0.0},
+        )
+        return step, saturated

@@ -38,28 +38,12 @@ class DynamicLMPC(LMPCBase):
 
     Parameters
     ----------
-    params
-        Nominal vehicle parameters (predictor model).
-    reference
-        The reference trajectory.
-    law
-        The auxiliary Lyapunov-based law ``h`` (backstepping).
-    sampling_period
-        ``delta`` (s).
-    horizon
-        ``N`` (steps).
-    weights
-        Cost weights ``Q``, ``R``, ``P``.
-    limits
-        Thrust limits: magnitude (N) and per-sample step (N).
-    contraction
-        Impose the contraction constraint (LMPC). ``False`` gives the plain NMPC baseline.
-    rk4_substeps
-        RK4 steps per shooting interval of the predictor.
+    params, reference, law, sampling_period, horizon, weights, limits, contraction,
+    rk4_substeps, name
+        As for :class:`~auv_lmpc.controllers.lmpc_base.LMPCBase` (``contraction=False``
+        gives the plain NMPC baseline).
     solver_options
         Extra CasADi/IPOPT options, merged over :data:`DEFAULT_IPOPT_OPTIONS`.
-    name
-        Label used in results.
 
     Examples
     --------

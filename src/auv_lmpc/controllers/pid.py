@@ -32,7 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator
 
 from auv_lmpc.backstepping import wrap_angle
-from auv_lmpc.controllers.base import ControlStep, StepStatus
+from auv_lmpc.controllers.base import AllocatedForceLaw, ControlStep
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference, feedforward_tau
 from auv_lmpc.vehicle import VehicleParams
@@ -60,7 +60,7 @@ class PIDGains(BaseModel):
         return value
 
 
-class PIDController:
+class PIDController(AllocatedForceLaw):
     """Nonlinear PID + feed-forward tracking controller with anti-windup.
 
     Parameters
@@ -101,12 +101,10 @@ class PIDController:
         limits: InputLimits,
         name: str = "pid",
     ) -> None:
-        self.name = name
-        self.params = params
-        self.reference = reference
+        super().__init__(
+            params, reference, sampling_period=sampling_period, limits=limits, name=name
+        )
         self.gains = gains
-        self.sampling_period = float(sampling_period)
-        self.limits = limits
         self._Kp = np.asarray(gains.Kp, dtype=float)
         self._Kd = np.asarray(gains.Kd, dtype=float)
         self._Ki = np.asarray(gains.Ki, dtype=float)
@@ -114,12 +112,11 @@ class PIDController:
             self._z_max = np.where(
                 self._Ki > 0, np.asarray(gains.integral_limit, dtype=float) / self._Ki, 0.0
             )
-        self._T_prev = np.zeros(params.n_thrusters)
         self._z = np.zeros(3)
 
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
         """Zero the integrator; ``command0`` is the thrust applied before ``t0``."""
-        self._T_prev = np.asarray(command0, dtype=float).copy()
+        super().reset(t0, state0, command0)
         self._z = np.zeros(3)
 
     def force(self, t: float, state: np.ndarray) -> np.ndarray:
@@ -142,13 +139,7 @@ class PIDController:
     def step(self, t: float, state: np.ndarray) -> ControlStep:
         """Compute, allocate and clip the PID force; update the integrator."""
         tau, e = self._force_and_error(t, state)
-        T_raw = self.params.B_pinv @ tau
-        T, saturated = self.limits.clip(T_raw, self._T_prev)
+        step, saturated = self._hold(tau, {})
         if not saturated:  # conditional integration (anti-windup)
             self._z = np.clip(self._z + e * self.sampling_period, -self._z_max, self._z_max)
-        self._T_prev = T.copy()
-        return ControlStep(
-            command=T,
-            status=StepStatus.LAW,
-            extras={"saturated": 1.0 if saturated else 0.0},
-        )
+        return step

@@ -46,7 +46,7 @@ class RealTimeLMPC(LMPCBase):
     ----------
     params, reference, law, sampling_period, horizon, weights, limits, contraction,
     rk4_substeps, name
-        As for :class:`~auv_lmpc.controllers.lmpc.DynamicLMPC`.
+        As for :class:`~auv_lmpc.controllers.lmpc_base.LMPCBase`.
     mode
         ``"rti"`` (one QP per sample) or ``"sqp"`` (QPs to convergence).
     qp_solver
