@@ -8,11 +8,13 @@ message naming the field and exit code 2, never with a traceback.
 from __future__ import annotations
 
 import datetime as _dt
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 from pydantic import ValidationError
 from rich.console import Console
@@ -22,11 +24,13 @@ from rich.table import Table
 from auv_lmpc.compare import (
     DEFAULT_CONTROLLERS,
     ComparisonError,
+    default_controllers,
     parse_controllers,
     run_comparison,
     write_comparison,
 )
 from auv_lmpc.expressions import ExpressionError
+from auv_lmpc.plant import PlantIntegrationError
 from auv_lmpc.plant_config import PlantSignalError
 from auv_lmpc.reference import ReferenceCurveError
 from auv_lmpc.roa import ROAError, ROASettings, estimate_region, plot_roa, roa_summary
@@ -38,6 +42,7 @@ from auv_lmpc.scenario import (
     controller_config_classes,
     load_scenario,
 )
+from auv_lmpc.vehicle import VehicleFileError
 
 app = typer.Typer(
     add_completion=False,
@@ -55,8 +60,48 @@ USER_ERRORS = (
     ComparisonError,
     FileNotFoundError,
     ROAError,
+    PlantIntegrationError,
+    VehicleFileError,
 )
 EXIT_USER_ERROR = 2
+
+
+def check_output_path(path: Path, option: str = "--out", *, is_file: bool = False) -> None:
+    """Exit with code 2 before any work if ``path`` cannot be written.
+
+    ``path`` is a folder (``is_file=False``: it may exist, as a folder) or a file (it may
+    not be an existing folder); the nearest existing ancestor must be a writable folder.
+    """
+    problem = None
+    if path.exists() and not is_file and not path.is_dir():
+        problem = "exists and is not a folder; choose a new folder name"
+    elif path.exists() and is_file and path.is_dir():
+        problem = "is a folder; give a file name, e.g. bench.json"
+    else:
+        parent = path if path.exists() else path.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            problem = f"cannot be created: {str(parent)!r} is a file, not a folder"
+        elif not os.access(parent, os.W_OK | os.X_OK):
+            problem = f"cannot be created: folder {str(parent)!r} is not writable"
+    if problem is not None:
+        err_console.print(f"[red]error:[/red] {option} {str(path)!r} {problem}", highlight=False)
+        raise typer.Exit(EXIT_USER_ERROR)
+
+
+@contextmanager
+def writing(path: Path, option: str = "--out") -> Iterator[None]:
+    """Turn an operating-system error while writing outputs into exit code 2."""
+    try:
+        yield
+    except OSError as exc:
+        err_console.print(
+            f"[red]error:[/red] {option} {str(path)!r}: cannot write the outputs: "
+            f"{exc.strerror or exc}",
+            highlight=False,
+        )
+        raise typer.Exit(EXIT_USER_ERROR) from None
 
 
 def format_validation_error(source: str, exc: ValidationError) -> str:
@@ -68,8 +113,11 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
             # drop the discriminator tag pydantic inserts (controller.lmpc.horizon)
             loc = [loc[0], *loc[2:]]
         field = ".".join(loc) or "(top level)"
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        if err["type"] == "union_tag_not_found":
+            field = f"{field}.kind"
+            msg = f"required key is missing; use one of: {', '.join(_controller_kinds())}"
+        elif err["type"] == "extra_forbidden":
             msg = "unknown key; remove it or check its spelling"
         elif err["type"] == "missing":
             msg = "required key is missing"
@@ -78,7 +126,8 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
         value = err.get("input")
         shown = (
             ""
-            if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict)
+            if err["type"] in ("missing", "extra_forbidden", "union_tag_not_found")
+            or isinstance(value, dict)
             else f" (got {value!r})"
         )
         lines.append(f"  {field}: {msg}{shown}")
@@ -145,8 +194,33 @@ def _fmt(value: Any, unit: str = "", scale: float = 1.0, digits: int = 4) -> str
     return f"{value * scale:.{digits}g}{unit}"
 
 
-def summary_table(metrics: dict[str, Any], title: str) -> Table:
-    """The end-of-run summary."""
+def _peak_rows(metrics: dict[str, Any], output: RunOutput | None) -> list[tuple[str, str]]:
+    """Peak input and input step: thrusts in N; per input (own units) otherwise."""
+    names = () if output is None else output.result.input_names
+    if all(n.startswith("T") for n in names):
+        return [
+            ("peak |thrust|", _fmt(metrics["max_abs_thrust"], " N")),
+            ("peak |thrust step|", _fmt(metrics["max_abs_thrust_step"], " N")),
+        ]
+    assert output is not None
+    from auv_lmpc.plots import INPUT_UNITS
+
+    cmds = output.result.commands
+    steps = np.abs(np.diff(np.vstack([np.zeros(cmds.shape[1]), cmds]), axis=0))
+    units = [INPUT_UNITS.get(n[0], "") for n in names]
+    peak = ", ".join(
+        f"{n} {_fmt(float(np.abs(cmds[:, i]).max()), ' ' + u)}"
+        for i, (n, u) in enumerate(zip(names, units, strict=True))
+    )
+    step = ", ".join(
+        f"{n} {_fmt(float(steps[:, i].max()), ' ' + u)}"
+        for i, (n, u) in enumerate(zip(names, units, strict=True))
+    )
+    return [("peak |input|", peak), ("peak |input step|", step)]
+
+
+def summary_table(metrics: dict[str, Any], title: str, output: RunOutput | None = None) -> Table:
+    """The end-of-run summary (``output``: labels the inputs of a non-thrust vehicle)."""
     table = Table(title=title, show_header=True, header_style="bold")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -155,8 +229,7 @@ def summary_table(metrics: dict[str, Any], title: str) -> Table:
         ("position RMSE", _fmt(metrics["rmse_position"], " m")),
         ("final position error", _fmt(metrics["final_position_error"], " mm", 1e3)),
         ("converged within 5 cm at", _fmt(metrics["convergence_time_s"], " s")),
-        ("peak |thrust|", _fmt(metrics["max_abs_thrust"], "")),
-        ("peak |thrust step|", _fmt(metrics["max_abs_thrust_step"], "")),
+        *_peak_rows(metrics, output),
         (
             "limit violations (thrust / rate)",
             f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}",
@@ -202,9 +275,11 @@ def run(
     """Run a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
     sc = load_or_exit(scenario)
     out_dir = out if out is not None else default_out_dir(sc.name)
+    check_output_path(out_dir)
     output = run_with_progress(sc)
-    write_run(output, out_dir)
-    console.print(summary_table(output.metrics, f"{sc.name} — {sc.controller.kind}"))
+    with writing(out_dir):
+        write_run(output, out_dir)
+    console.print(summary_table(output.metrics, f"{sc.name} — {sc.controller.kind}", output))
     console.print(f"outputs written to [bold]{out_dir}[/bold]")
 
 
@@ -234,6 +309,8 @@ def roa(
     import json
 
     sc = load_or_exit(scenario)
+    out_dir = out if out is not None else default_out_dir(f"{sc.name}-roa")
+    check_output_path(out_dir)
     with user_errors(scenario):
         settings = ROASettings(samples=samples, duration=duration, velocity=velocity, seed=seed)
         with Progress(
@@ -247,11 +324,11 @@ def roa(
             region = estimate_region(
                 sc, settings, on_start=lambda k, n: progress.update(task, completed=k, total=n)
             )
-    out_dir = out if out is not None else default_out_dir(f"{sc.name}-roa")
-    out_dir.mkdir(parents=True, exist_ok=True)
     summary = roa_summary(region, sc.name, settings)
-    (out_dir / "roa.json").write_text(json.dumps(summary, indent=2) + "\n")
-    plot_roa(region, out_dir / "roa.png", title=f"{sc.name}: estimated region of attraction")
+    with writing(out_dir):
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "roa.json").write_text(json.dumps(summary, indent=2) + "\n")
+        plot_roa(region, out_dir / "roa.png", title=f"{sc.name}: estimated region of attraction")
     table = Table(title=f"{sc.name} — region of attraction", header_style="bold")
     table.add_column("quantity")
     table.add_column("value", justify="right")
@@ -273,18 +350,27 @@ def roa(
 def compare(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML path.")],
     controllers: Annotated[
-        str, typer.Option("--controllers", help="Comma-separated controller kinds.")
-    ] = ",".join(DEFAULT_CONTROLLERS),
+        str | None,
+        typer.Option(
+            "--controllers",
+            help=f"Comma-separated controller kinds (default: {','.join(DEFAULT_CONTROLLERS)}"
+            " plus the scenario's own kind).",
+        ),
+    ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Output folder (default: runs/NAME-compare-TIME).")
     ] = None,
 ) -> None:
     """Run several controllers on one scenario; write overlaid figures, comparison.csv,
     report.md and a self-contained report.html."""
-    with user_errors("--controllers"):
-        kinds = parse_controllers(controllers)
+    if controllers is not None:
+        with user_errors("--controllers"):
+            kinds = parse_controllers(controllers)
     sc = load_or_exit(scenario)
+    if controllers is None:
+        kinds = default_controllers(sc)
     out_dir = out if out is not None else default_out_dir(f"{sc.name}-compare")
+    check_output_path(out_dir)
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -299,7 +385,8 @@ def compare(
 
         with user_errors(sc.name):
             comparison = run_comparison(sc, kinds, on_run=on_run)
-    write_comparison(comparison, out_dir)
+    with writing(out_dir):
+        write_comparison(comparison, out_dir)
     console.print(comparison_table(comparison.rows(), f"{sc.name}: comparison"))
     console.print(f"report written to [bold]{out_dir / 'report.md'}[/bold] (and report.html)")
 
@@ -327,6 +414,7 @@ def reproduce(
     from auv_lmpc.reproduce import reproduce as run_reproduce
 
     out_dir = out if out is not None else default_out_dir("reproduce")
+    check_output_path(out_dir)
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -339,7 +427,8 @@ def reproduce(
             task = progress.add_task(f"{case} — {key}", total=None)
             return lambda k, n: progress.update(task, completed=k, total=n)
 
-        run_reproduce(out_dir, on_run=on_run)
+        with writing(out_dir):
+            run_reproduce(out_dir, on_run=on_run)
     console.print(f"figures and report written to [bold]{out_dir}[/bold] (report.md, report.html)")
 
 
@@ -387,6 +476,8 @@ def bench(
     horizons = horizon or ([7] if smoke else list(bench_mod.DEFAULT_HORIZONS))
     for name in cases:
         load_or_exit(name)
+    if json_file is not None:
+        check_output_path(json_file, "--json", is_file=True)
     try:
         report = bench_mod.run_bench(
             cases=cases,
@@ -417,7 +508,8 @@ def bench(
     for note in report.notes:
         wide.print(f"note: {note}", highlight=False)
     if json_file is not None:
-        bench_mod.write_json(report, json_file)
+        with writing(json_file, "--json"):
+            bench_mod.write_json(report, json_file)
         console.print(f"results written to [bold]{json_file}[/bold]")
 
 

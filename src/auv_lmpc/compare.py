@@ -29,7 +29,7 @@ from auv_lmpc.plots import plot_control_input, plot_tracking_error, plot_traject
 from auv_lmpc.report import Section, metrics_table, write_reports
 from auv_lmpc.results import format_cell
 from auv_lmpc.runner import RunOutput, run_scenario, write_run
-from auv_lmpc.scenario import Scenario, controller_config_classes
+from auv_lmpc.scenario import KinematicLMPCConfig, Scenario, controller_config_classes
 
 DEFAULT_CONTROLLERS = ("lmpc", "nmpc", "backstepping", "pid")
 CONTROLLER_COLORS = {
@@ -42,7 +42,25 @@ CONTROLLER_COLORS = {
 seed; the reference is black)."""
 _SPARE_COLORS = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 SHARED_SETTINGS = ("sampling_period", "thrust_max", "thrust_rate_max")
-"""Controller settings carried over to every controller of a comparison."""
+"""Controller settings carried over to every controller of a comparison (for the
+cascade, ``lmpc-kinematic`` on a dynamic vehicle, the thrust limits of its inner loop)."""
+KINEMATIC_KIND = "lmpc-kinematic"
+
+
+def default_controllers(scenario: Scenario) -> tuple[str, ...]:
+    """The controllers compared when none are named: :data:`DEFAULT_CONTROLLERS` plus the
+    scenario's own kind; on the kinematic vehicle only the kinematic LMPC runs.
+
+    Examples
+    --------
+    >>> from auv_lmpc.scenario import load_scenario
+    >>> default_controllers(load_scenario("case1-cascade"))
+    ('lmpc', 'nmpc', 'backstepping', 'pid', 'lmpc-kinematic')
+    """
+    if scenario.is_kinematic:
+        return (KINEMATIC_KIND,)
+    own = scenario.controller.kind
+    return DEFAULT_CONTROLLERS if own in DEFAULT_CONTROLLERS else (*DEFAULT_CONTROLLERS, own)
 
 
 class ComparisonError(ValueError):
@@ -76,16 +94,29 @@ def controller_variant(scenario: Scenario, kind: str) -> Scenario:
     classes = controller_config_classes()
     if kind not in classes:
         raise ComparisonError(f"unknown controller kind {kind!r}; use one of: {', '.join(classes)}")
+    if scenario.is_kinematic and kind != KINEMATIC_KIND:
+        raise ComparisonError(
+            f"--controllers: {kind!r} commands thrusts, but the scenario's vehicle.model = "
+            f"'kinematic' has none; on the kinematic vehicle only {KINEMATIC_KIND!r} runs "
+            "(compare on a Falcon scenario, e.g. case1-cascade)"
+        )
     current = scenario.controller
     target = classes[kind]
     if isinstance(current, target):
         data = current.model_dump()
     else:
-        data = {
-            key: getattr(current, key)
+        # The cascade keeps its thrust limits in [controller.inner].
+        source = current.inner if isinstance(current, KinematicLMPCConfig) else current
+        data = {"sampling_period": current.sampling_period}
+        limits = {
+            key: getattr(source, key)
             for key in SHARED_SETTINGS
-            if key in target.model_fields and hasattr(current, key)
+            if key != "sampling_period" and getattr(source, key, None) is not None
         }
+        if target is KinematicLMPCConfig:
+            data["inner"] = limits
+        else:
+            data.update({k: v for k, v in limits.items() if k in target.model_fields})
     data["kind"] = kind
     config = target.model_validate(data)
     return scenario.model_copy(update={"controller": config})
@@ -248,6 +279,7 @@ __all__ = [
     "ComparisonError",
     "controller_config_classes",
     "controller_variant",
+    "default_controllers",
     "parse_controllers",
     "run_comparison",
     "write_comparison",

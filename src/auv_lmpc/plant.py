@@ -22,6 +22,10 @@ PLANT_ATOL = 1e-10
 VectorOfTime = Callable[[float], np.ndarray]
 
 
+class PlantIntegrationError(RuntimeError):
+    """The simulated vehicle cannot be integrated (its state or a disturbance diverges)."""
+
+
 class Plant(Protocol):
     """A continuous-time system driven by a piecewise-constant input."""
 
@@ -95,15 +99,41 @@ class DynamicPlant:
 def integrate_hold(
     plant: Plant, t0: float, state: np.ndarray, command: np.ndarray, duration: float
 ) -> np.ndarray:
-    """Integrate ``plant`` from ``(t0, state)`` over ``duration`` holding ``command``."""
-    sol = solve_ivp(
-        lambda t, x: plant.derivative(t, x, command),
-        (t0, t0 + duration),
-        np.asarray(state, dtype=float),
-        method="DOP853",
-        rtol=PLANT_RTOL,
-        atol=PLANT_ATOL,
+    """Integrate ``plant`` from ``(t0, state)`` over ``duration`` holding ``command``.
+
+    Raises
+    ------
+    PlantIntegrationError
+        If the state derivative is not finite or the integrator fails (a disturbance
+        signal or the state diverges); the message names the scenario fields to check.
+    """
+    hint = (
+        "check the [plant] signals (current, tau_ext: they must stay bounded over the run) "
+        "and initial_state"
     )
-    if not sol.success:
-        raise RuntimeError(f"plant integration failed at t = {t0:g} s: {sol.message}")
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        xdot = plant.derivative(t, x, command)
+        if not np.all(np.isfinite(xdot)):
+            raise PlantIntegrationError(
+                f"the simulated vehicle's state derivative is not finite at t = {t:.6g} s; " + hint
+            )
+        return xdot
+
+    if not np.all(np.isfinite(state)):
+        raise PlantIntegrationError(f"the simulated vehicle's state is not finite at t = {t0:g} s")
+    with np.errstate(over="ignore", invalid="ignore"):
+        sol = solve_ivp(
+            rhs,
+            (t0, t0 + duration),
+            np.asarray(state, dtype=float),
+            method="DOP853",
+            rtol=PLANT_RTOL,
+            atol=PLANT_ATOL,
+        )
+    if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
+        raise PlantIntegrationError(
+            f"the simulated vehicle could not be integrated over [{t0:g}, {t0 + duration:g}] s"
+            f" ({sol.message}); " + hint
+        )
     return sol.y[:, -1]

@@ -44,6 +44,12 @@ Component = Annotated[float, Field(allow_inf_nan=False)] | str
 """A signal component: a finite number or an expression of ``t`` (s)."""
 
 
+MAX_CURRENT_SPEED = 10.0
+"""Largest accepted current speed |V_c| (m/s); the fastest ocean currents are ~3 m/s."""
+MAX_EXTERNAL_FORCE = 1e5
+"""Largest accepted |tau_ext| component (N or N m), far beyond any thruster's reach."""
+
+
 class PlantSignalError(ValueError):
     """A disturbance signal is not defined (finite) over the run."""
 
@@ -95,18 +101,32 @@ class PlantConfig(BaseModel):
         return None if value is None else _check_components(value)
 
     def check_signals(self, duration: float) -> None:
-        """Raise :class:`PlantSignalError` if a signal is not finite on ``[0, duration]``."""
+        """Raise :class:`PlantSignalError` if a signal is not finite on ``[0, duration]``
+        or leaves its plausible range (``|V_c| <= MAX_CURRENT_SPEED``, every ``tau_ext``
+        component ``<= MAX_EXTERNAL_FORCE``)."""
         grid = np.linspace(0.0, duration, 401)
+        bounds = {
+            "current": (MAX_CURRENT_SPEED, "|V_c|", "m/s"),
+            "tau_ext": (MAX_EXTERNAL_FORCE, "a component", "N or N m"),
+        }
         for name in ("current", "tau_ext"):
             comps = getattr(self, name)
             if comps is None:
                 continue
             value, rate = signal(comps)
+            bound, what, unit = bounds[name]
             for tk in grid:
-                if not (np.all(np.isfinite(value(tk))) and np.all(np.isfinite(rate(tk)))):
+                val = value(tk)
+                if not (np.all(np.isfinite(val)) and np.all(np.isfinite(rate(tk)))):
                     raise PlantSignalError(
                         f"plant.{name}: not finite at t = {tk:g} s; use expressions "
                         "defined over the whole run"
+                    )
+                size = float(np.hypot(*val)) if name == "current" else float(np.abs(val).max())
+                if size > bound:
+                    raise PlantSignalError(
+                        f"plant.{name}: {what} reaches {size:.3g} {unit} at t = {tk:g} s, above"
+                        f" the accepted {bound:g} {unit}; use a bounded signal"
                     )
 
     @property

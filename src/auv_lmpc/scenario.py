@@ -13,6 +13,7 @@ Examples
 
 from __future__ import annotations
 
+import json
 import tomllib
 from functools import cached_property
 from importlib import resources
@@ -22,7 +23,14 @@ from typing import Annotated, Any, Literal, get_args
 import casadi as ca
 import numpy as np
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
 from auv_lmpc.controllers.backstepping import BacksteppingController
@@ -40,7 +48,7 @@ from auv_lmpc.limits import InputLimits
 from auv_lmpc.plant import Plant
 from auv_lmpc.plant_config import PlantConfig
 from auv_lmpc.reference import Reference
-from auv_lmpc.vehicle import BUILTIN_VEHICLES, VehicleParams, load_vehicle
+from auv_lmpc.vehicle import BUILTIN_VEHICLES, VehicleFileError, VehicleParams, load_vehicle
 
 _STRICT = ConfigDict(frozen=True, extra="forbid")
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -386,6 +394,17 @@ class Scenario(BaseModel):
     plant: PlantConfig = PlantConfig()
     base_dir: Path | None = Field(default=None, exclude=True)
 
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, name: str) -> str:
+        # The name becomes the default output folder runs/<name>-<time>.
+        if any(c in name for c in "/\\:") or name.strip(".") == "" or name != name.strip():
+            raise ValueError(
+                f"{name!r} is used as a folder name: use letters, digits, '-', '_' or '.' "
+                "(no path separators, no surrounding spaces), e.g. 'case1-fast'"
+            )
+        return name
+
     @model_validator(mode="after")
     def _check_duration(self) -> Scenario:
         delta = self.controller.sampling_period
@@ -432,7 +451,19 @@ class Scenario(BaseModel):
             path = Path(model)
             if not path.is_absolute():
                 model = str(self.base_dir / path)
-        return load_vehicle(model)
+        try:
+            return load_vehicle(model)
+        except ValidationError as exc:
+            lines = [f"invalid vehicle file {model!r} (vehicle.model):"]
+            for err in exc.errors():
+                field = ".".join(str(p) for p in err["loc"]) or "(top level)"
+                msg = str(err["msg"]).removeprefix("Value error, ")
+                if err["type"] == "extra_forbidden":
+                    msg = "unknown key; remove it or check its spelling"
+                elif err["type"] == "missing":
+                    msg = "required key is missing"
+                lines.append(f"  {field}: {msg}")
+            raise VehicleFileError("\n".join(lines)) from None
 
     def build_reference(self) -> Reference:
         """The reference trajectory, checked to be defined over the whole run."""
@@ -540,7 +571,13 @@ def load_scenario(source: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{name}: not valid TOML: {exc}") from None
-    scenario = Scenario.model_validate({**data, "base_dir": base_dir})
+    # Strict JSON-mode validation: a boolean or a quoted number is not silently taken
+    # for a number (``duration = true`` would otherwise become 1 s), and a float is not
+    # truncated to an integer. TOML dates have no JSON form; they fail as strings.
+    payload = json.dumps(
+        {**data, "base_dir": None if base_dir is None else str(base_dir)}, default=str
+    )
+    scenario = Scenario.model_validate_json(payload, strict=True)
     return scenario
 
 

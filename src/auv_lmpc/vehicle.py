@@ -33,6 +33,10 @@ TAU_NAMES = ("tau_u", "tau_v", "tau_r")
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
 
 
+class VehicleFileError(ValueError):
+    """A vehicle file cannot be read (not TOML, or invalid content; the message says why)."""
+
+
 class RigidBody(BaseModel):
     """Rigid-body inertia: mass ``m`` (kg) and yaw inertia ``I_z`` (kg m^2)."""
 
@@ -78,6 +82,11 @@ class Thrusters(BaseModel):
     @field_validator("B")
     @classmethod
     def _check_B(cls, B: tuple[tuple[float, ...], ...]) -> tuple[tuple[float, ...], ...]:
+        if len({len(row) for row in B}) != 1:
+            raise ValueError(
+                "B must be 3 rows (F_u, F_v, F_r) of equal length (one column per thruster),"
+                f" got rows of lengths {[len(row) for row in B]}"
+            )
         arr = np.asarray(B, dtype=float)
         if arr.ndim != 2 or arr.shape[0] != 3 or arr.shape[1] < 3:
             raise ValueError("B must be 3 rows (F_u, F_v, F_r) of equal length >= 3")
@@ -169,6 +178,8 @@ def load_vehicle(model: str | Path) -> VehicleParams:
     ------
     FileNotFoundError
         If ``model`` is neither a built-in name nor an existing file.
+    VehicleFileError
+        If the file is not valid TOML.
     pydantic.ValidationError
         If the file's content is invalid (the message names the field).
     """
@@ -182,7 +193,11 @@ def load_vehicle(model: str | Path) -> VehicleParams:
                 f"({', '.join(BUILTIN_VEHICLES)}) nor an existing TOML file"
             )
         text = path.read_text()
-    return VehicleParams.model_validate(tomllib.loads(text))
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise VehicleFileError(f"vehicle file {str(model)!r}: not valid TOML: {exc}") from None
+    return VehicleParams.model_validate(data)
 
 
 # --------------------------------------------------------------------------- model terms
