@@ -52,8 +52,10 @@ def plot_trajectory(
         np.interp(t_fine, ref.t, ref.eta_d[:, 0]),
         np.interp(t_fine, ref.t, ref.eta_d[:, 1]),
         color="black",
-        lw=1.6,
+        lw=1.3,
+        ls=(0, (5, 3)),
         label="reference",
+        zorder=3 + len(results),  # dashed on top: visible where the vehicles overlay it
     )
     for i, (res, col) in enumerate(zip(results, cols, strict=True)):
         # The first result (the LMPC in comparisons) is drawn on top.
@@ -100,7 +102,14 @@ def _plot_transient(
 ) -> None:
     """Zoom on the first ``t_end`` seconds (the transient)."""
     mask = ref.t <= t_end + 1.0
-    ax.plot(ref.eta_d[mask, 0], ref.eta_d[mask, 1], color="black", lw=1.6)
+    ax.plot(
+        ref.eta_d[mask, 0],
+        ref.eta_d[mask, 1],
+        color="black",
+        lw=1.3,
+        ls=(0, (5, 3)),
+        zorder=3 + len(results),
+    )
     for i, (res, col) in enumerate(zip(results, cols, strict=True)):
         m = res.t <= t_end + 1.0
         ax.plot(res.states[m, 0], res.states[m, 1], color=col, lw=1.3, zorder=2 + len(results) - i)
