@@ -259,8 +259,8 @@ def reproduce(
             "The seed's figure images are not in the text available; the text states only "
             "that black is the reference, red the AUV under the LMPC, and that the AUV tracks "
             "the time-varying reference. Each figure below is compared with that statement "
-            "and with the independent reference numbers of FALCON.md §7 (a separate "
-            "implementation of the same LMPC).",
+            "and with the numbers of an independent implementation of the same LMPC "
+            "(Shen et al. 2018 / MPC4AMVs settings; see the README).",
         ],
         table=Table(("case", "quantity", "independent reference", "this run"), summary),
     )

@@ -565,7 +565,7 @@ def roa_summary(
     )
     return {
         "scenario": scenario_name,
-        "lyapunov": "V = 1/2 e^T Kp e + 1/2 sigma^T M sigma (backstepping, FALCON.md 4)",
+        "lyapunov": "V = 1/2 e^T Kp e + 1/2 sigma^T M sigma (backstepping; docs/theory.md)",
         "rho": lv.rho,
         "rho_sampling": lv.rho_sampling,
         "rho_optimised": lv.rho_optimised,
