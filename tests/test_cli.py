@@ -190,3 +190,11 @@ def test_scenario_can_point_at_its_own_vehicle_file(tmp_path):
     resolved = tomllib.loads((out / "scenario.toml").read_text())
     assert Path(resolved["vehicle"]["model"]).is_absolute()
     assert load_scenario(out / "scenario.toml").vehicle_params.rigid_body.mass == 150.0
+
+
+def test_errors_name_the_offending_field(tmp_path):
+    code, output = _bad(tmp_path, CASE1.replace('y = "sin(0.5*t)"', 'y = "1/(t-3)"'))
+    assert code == 2 and "reference.y:" in output and "t = 3 s" in output
+    assert "reference.x" not in output
+    code, output = _bad(tmp_path, CASE1.replace("duration = 40.0", "duration = 40.1"))
+    assert code == 2 and "  duration: " in output and "(top level)" not in output

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
+import re
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -50,7 +51,7 @@ app = typer.Typer(
     help="Lyapunov-based MPC for trajectory tracking of autonomous underwater vehicles.",
 )
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 USER_ERRORS = (
     ScenarioError,
@@ -112,8 +113,13 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
         if len(loc) >= 2 and loc[0] == "controller" and loc[1] in _controller_kinds():
             # drop the discriminator tag pydantic inserts (controller.lmpc.horizon)
             loc = [loc[0], *loc[2:]]
-        field = ".".join(loc) or "(top level)"
         msg = str(err["msg"]).removeprefix("Value error, ")
+        if not loc:
+            # Whole-scenario checks name the field they are about first ("duration (..)").
+            named = re.match(r"([a-z_]+(?:\.[a-z_]+)*)", msg)
+            if named and named.group(1).split(".")[0] in Scenario.model_fields:
+                loc = [named.group(1)]
+        field = ".".join(loc) or "(top level)"
         if err["type"] == "union_tag_not_found":
             field = f"{field}.kind"
             msg = f"required key is missing; use one of: {', '.join(_controller_kinds())}"
@@ -232,6 +238,8 @@ def summary_table(metrics: dict[str, Any], title: str, output: RunOutput | None 
     table = Table(title=title, show_header=True, header_style="bold")
     table.add_column("metric")
     table.add_column("value", justify="right")
+    thrusts = output is None or output.result.tau is not None
+    size = "thrust" if thrusts else "magnitude"
     rows = [
         ("position IAE", _fmt(metrics["iae_position"], " m·s")),
         ("position RMSE", _fmt(metrics["rmse_position"], " m")),
@@ -239,11 +247,11 @@ def summary_table(metrics: dict[str, Any], title: str, output: RunOutput | None 
         ("converged within 5 cm at", _fmt(metrics["convergence_time_s"], " s")),
         *_peak_rows(metrics, output),
         (
-            "limit violations (thrust / rate)",
+            f"limit violations ({size} / rate)",
             f"{metrics['thrust_limit_violations']} / {metrics['rate_limit_violations']}",
         ),
         (
-            "steps at thrust / rate limit / contraction",
+            f"steps at {size} / rate limit / contraction",
             f"{metrics['thrust_limit_active_steps']} / {metrics['rate_limit_active_steps']} / "
             f"{metrics['contraction_active_steps']} of {metrics['steps']}",
         ),
@@ -332,14 +340,18 @@ def roa(
     table = Table(title=f"{sc.name} — region of attraction", header_style="bold")
     table.add_column("quantity")
     table.add_column("value", justify="right")
-    fin, fout = summary["fraction_converged_inside"], summary["fraction_converged_outside"]
+
+    def converged(inside: bool) -> str:
+        starts = [o for o in region.outcomes if o.inside == inside]
+        return f"{sum(o.converged for o in starts)} / {len(starts)}"
+
     for name, value in (
         ("rho (certified level)", _fmt(summary["rho"])),
         ("V at zero position error", _fmt(summary["slice"]["V_at_zero_position_error"])),
         ("largest position error inside", _fmt(region.extent, " m")),
         ("starts inside / outside", f"{summary['n_inside']} / {summary['n_outside']}"),
-        ("converged inside", _fmt(fin)),
-        ("converged outside", _fmt(fout)),
+        ("converged inside", converged(True)),
+        ("converged outside", converged(False)),
     ):
         table.add_row(name, value)
     console.print(table)

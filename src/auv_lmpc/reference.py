@@ -124,9 +124,18 @@ class Reference:
             self._fun_map[n] = self._fun.map(n)
         out = np.asarray(self._fun_map[n](t.reshape(1, -1)))
         if not np.all(np.isfinite(out)):
-            bad = float(t[np.argmax(~np.all(np.isfinite(out), axis=0))])
+            k = int(np.argmax(~np.all(np.isfinite(out), axis=0)))
+            bad_rows = ~np.isfinite(out[:, k])
+            # rows 0, 5, 7 are x_d and its derivatives; 1, 6, 8 are y_d and its derivatives
+            names = [
+                n
+                for n, rows in (("reference.x", (0, 5, 7)), ("reference.y", (1, 6, 8)))
+                if bad_rows[list(rows)].any()
+            ] or ["reference.x / reference.y"]
             raise ReferenceCurveError(
-                f"the reference curve is not finite (or not differentiable) at t = {bad:g} s"
+                f"{' and '.join(names)}: the reference curve is not finite (or not "
+                f"differentiable) at t = {float(t[k]):g} s; use an expression that is smooth "
+                "over the whole run"
             )
         return out
 

@@ -25,6 +25,10 @@ DEFAULT_IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.max_iter": 200,
     "ipopt.mu_strategy": "adaptive",
     "print_time": False,
+    # A far start can drive the RK4 predictor out of the finite numbers; IPOPT then fails
+    # and the step falls back (recorded in the step's status), so CasADi's per-evaluation
+    # warnings would only flood the terminal.
+    "show_eval_warnings": False,
 }
 
 
