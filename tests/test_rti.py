@@ -218,3 +218,44 @@ def test_bad_mode_arguments_raise() -> None:
         RealTimeLMPC(ctrl.params, ctrl.reference, ctrl.law, mode="fast", **kwargs)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="QP solver"):
         RealTimeLMPC(ctrl.params, ctrl.reference, ctrl.law, qp_solver="gurobi", **kwargs)  # type: ignore[arg-type]
+
+
+def _with_compile(value: object) -> Scenario:
+    sc = scenario("case1", "rti", duration=1.0)
+    cfg = sc.controller
+    return sc.model_copy(
+        update={
+            "controller": cfg.model_copy(
+                update={"qp": cfg.qp.model_copy(update={"compile": value})}
+            )
+        }
+    )
+
+
+def test_qp_compile_auto_is_the_default_and_records_the_outcome() -> None:
+    import shutil
+
+    assert load_scenario("case1").controller.qp.compile == "auto"
+    ctrl = _with_compile("auto").build_controller()
+    has_cc = shutil.which("gcc") is not None or shutil.which("cc") is not None
+    assert ctrl.qp_data_compiled is has_cc
+    assert ctrl.run_summary() == {"qp_data_compiled": has_cc}
+
+
+def test_without_a_compiler_auto_falls_back_quietly_and_true_warns(monkeypatch) -> None:
+    import warnings
+
+    import auv_lmpc.controllers.qp as qp_mod
+
+    def no_compiler(fun):
+        raise OSError("no C compiler found")
+
+    monkeypatch.setattr(qp_mod, "compiled", no_compiler)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ctrl = _with_compile("auto").build_controller()
+    assert ctrl.qp_data_compiled is False
+    with pytest.warns(UserWarning, match="not compiled"):
+        ctrl = _with_compile(True).build_controller()
+    assert ctrl.qp_data_compiled is False
+    assert_constraints_hold(run(_with_compile(True), ctrl), _with_compile(True))

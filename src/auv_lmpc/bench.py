@@ -105,7 +105,12 @@ class BenchRow:
 
 
 def _scenario_for(
-    case: str, horizon: int, mode: str, qp_solver: str, duration: float | None, compile_qp: bool
+    case: str,
+    horizon: int,
+    mode: str,
+    qp_solver: str,
+    duration: float | None,
+    compile_qp: bool | None,
 ) -> Scenario:
     sc = load_scenario(case)
     cfg = sc.controller
@@ -116,7 +121,10 @@ def _scenario_for(
         update={
             "horizon": horizon,
             "solver": solver,
-            "qp": cfg.qp.model_copy(update={"solver": qp_solver, "compile": compile_qp}),
+            "qp": cfg.qp.model_copy(
+                update={"solver": qp_solver}
+                | ({} if compile_qp is None else {"compile": compile_qp})
+            ),
         }
     )
     update: dict[str, Any] = {"controller": ctrl}
@@ -158,7 +166,7 @@ def run_one(
     *,
     qp_solver: str = "auto",
     duration: float | None = None,
-    compile_qp: bool = False,
+    compile_qp: bool | None = None,
 ) -> BenchRow:
     """Run one closed loop and summarise it (IAE comparisons filled in by :func:`run_bench`)."""
     sc = _scenario_for(case, horizon, mode, qp_solver, duration, compile_qp)
@@ -184,7 +192,7 @@ def run_one(
     )
     pe = res.position_error
     used_qp = getattr(ctrl, "qp_solver", "") if mode in ("sqp", "rti") else ""
-    if used_qp and compile_qp:
+    if used_qp and getattr(ctrl, "qp_data_compiled", False):
         used_qp += "+c"
     return BenchRow(
         case=case,
@@ -279,7 +287,7 @@ def run_bench(
     modes: Sequence[str] = MODES,
     qp_solvers: Sequence[str] = ("auto",),
     duration: float | None = None,
-    compile_qp: bool = False,
+    compile_qp: bool | None = None,
     on_row: Callable[[BenchRow], None] | None = None,
 ) -> BenchReport:
     """Run the benchmark grid; see the module docstring.

@@ -453,7 +453,12 @@ QPOption = Annotated[
     typer.Option("--qp-solver", help="QP solver of sqp/rti (repeatable; default auto)."),
 ]
 CompileOption = Annotated[
-    bool, typer.Option("--compile", help="Compile the QP data functions (C compiler).")
+    bool | None,
+    typer.Option(
+        "--compile/--no-compile",
+        help="Compile the QP data functions with the C compiler (default: the scenario's"
+        " qp.compile, auto = when a compiler is found).",
+    ),
 ]
 
 
@@ -465,7 +470,7 @@ def bench(
     horizon: HorizonOption = None,
     mode: ModeOption = None,
     qp_solver: QPOption = None,
-    compile_qp: CompileOption = False,
+    compile_qp: CompileOption = None,
 ) -> None:
     """Time every solver mode over full closed loops, against do-mpc; print the table."""
     from auv_lmpc import bench as bench_mod

@@ -112,8 +112,12 @@ class QPConfig(BaseModel):
     )
     max_sqp_iterations: int = Field(default=50, ge=1, le=1000)
     sqp_tol: PositiveFloat = Field(default=1e-6, description="scaled step |dX|, |dT|/T_max")
-    compile: bool = Field(
-        default=False, description="compile the QP data function with the C compiler (cached)"
+    compile: bool | Literal["auto"] = Field(
+        default="auto",
+        description=(
+            "compile the QP data function with the C compiler (cached); auto: when a compiler"
+            " is found, else the CasADi VM (metrics.json: qp_data_compiled)"
+        ),
     )
 
 

@@ -201,16 +201,21 @@ class QPIteration:
         build_w: Any,
         conic: ca.Function,
         ocp: TrackingOCP,
-        compile_data: bool,
+        compile_data: bool | str,
         *,
         shift: ca.Function | None,
         fused: bool = True,
     ) -> None:
-        if compile_data:
+        self.compiled = False
+        if compile_data:  # True, or "auto": compile if a C compiler is available
             try:
                 data = compiled(data)
+                self.compiled = True
             except (OSError, subprocess.SubprocessError) as exc:
-                warnings.warn(f"QP data not compiled ({exc}); using the CasADi VM", stacklevel=3)
+                if compile_data is True:
+                    warnings.warn(
+                        f"QP data not compiled ({exc}); using the CasADi VM", stacklevel=3
+                    )
         self.data = data
         self._shift_fn = shift
         self._split: tuple[ca.Function, ca.Function, Any] | None = None
@@ -246,7 +251,7 @@ class CondensedQP(QPIteration):
         options: dict[str, Any] | None = None,
         *,
         shift: ca.Function | None = None,
-        compile_data: bool = False,
+        compile_data: bool | str = False,
     ) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
@@ -310,7 +315,7 @@ class StageQP(QPIteration):
         options: dict[str, Any] | None = None,
         *,
         shift: ca.Function | None = None,
-        compile_data: bool = False,
+        compile_data: bool | str = False,
     ) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
@@ -401,7 +406,7 @@ class SparseQP(QPIteration):
         options: dict[str, Any] | None = None,
         *,
         shift: ca.Function | None = None,
-        compile_data: bool = False,
+        compile_data: bool | str = False,
     ) -> None:
         self.solver_name = solver
         nlp = ocp.nlp()
@@ -432,7 +437,7 @@ def make_qp(
     options: dict[str, Any] | None = None,
     *,
     shift: ca.Function | None = None,
-    compile_data: bool = False,
+    compile_data: bool | str = False,
 ) -> QPIteration:
     """The QP iteration for ``solver`` (a name from :data:`QP_SOLVERS` or ``"auto"``)."""
     name = resolve_qp_solver(solver, ocp.N)

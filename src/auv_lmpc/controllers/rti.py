@@ -59,7 +59,9 @@ class RealTimeLMPC(LMPCBase):
         Convergence tolerance on the scaled step.
     compile_qp_data
         Generate C code for the QP data function and compile it with the system C compiler
-        at first use (cached in the user cache directory). Off by default.
+        at first use (cached in the user cache directory): ``True``, ``False``, or
+        ``"auto"`` (compile when a compiler is found, else evaluate in the CasADi VM; the
+        scenario default). Whether it was compiled is :attr:`qp_data_compiled`.
 
     Examples
     --------
@@ -88,7 +90,7 @@ class RealTimeLMPC(LMPCBase):
         qp_options: dict[str, Any] | None = None,
         max_sqp_iterations: int = 50,
         sqp_tol: float = 1e-6,
-        compile_qp_data: bool = False,
+        compile_qp_data: bool | str = False,
         name: str = "lmpc",
     ) -> None:
         if mode not in ("rti", "sqp"):
@@ -116,10 +118,15 @@ class RealTimeLMPC(LMPCBase):
         self.qp = make_qp(
             self.ocp, self.qp_solver, qp_options, shift=self._shift, compile_data=compile_qp_data
         )
+        self.qp_data_compiled = bool(self.qp.compiled)
         scale = np.ones(self.ocp.n_w)
         for idx in self.ocp._u_index:
             scale[idx] = limits.magnitude
         self._inv_scale = 1.0 / scale
+
+    def run_summary(self) -> dict[str, int | float | bool]:
+        """Run-level record: whether the QP data ran compiled (``qp.compile``)."""
+        return {"qp_data_compiled": self.qp_data_compiled}
 
     def _solve(self, problem: StepProblem) -> SolveOutcome:
         tic = time.perf_counter()
