@@ -88,3 +88,27 @@ def test_wrap_angle_range(a):
 def test_gains_must_be_positive():
     with pytest.raises(ValueError, match="positive"):
         BacksteppingGains(Kp=(1.0, 0.0, 1.0))
+
+
+@settings(max_examples=30, deadline=None)
+@given(offset=states, t=times)
+def test_numpy_and_casadi_backends_of_the_law_agree(falcon, offset, t):
+    from auv_lmpc.backstepping import backstepping_terms
+
+    law = BacksteppingLaw(falcon, BacksteppingGains(Kp=(2.0, 3.0, 0.5)))
+    ref = REF.evaluate([t])
+    state = ref.state[0] + offset
+    out = law.evaluate(state, ref, 0)
+    tau, V, sigma, off, e, s = backstepping_terms(
+        falcon, law.gains, state, ref.eta_d[0], ref.eta_d_dot[0], ref.eta_d_ddot[0]
+    )
+    np.testing.assert_allclose(out.tau, tau, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose([out.V, out.offset], [V, off], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(np.r_[out.sigma, out.e, out.s], np.r_[sigma, e, s], atol=1e-12)
+    f = law.function()
+    np.testing.assert_allclose(
+        np.asarray(f(state, ref.eta_d[0], ref.eta_d_dot[0], ref.eta_d_ddot[0])[0]).ravel(),
+        out.tau,
+        rtol=1e-12,
+        atol=1e-9,
+    )

@@ -23,6 +23,9 @@ _NUMPY_OPS = SimpleNamespace(
     log=np.log,
     atan2=np.arctan2,
     stack=lambda items: np.array(items, dtype=float).reshape(-1),
+    matrix=lambda rows: np.array(rows, dtype=float),
+    const=lambda a: np.asarray(a, dtype=float),
+    dot=lambda a, b: float(np.dot(a, b)),
     is_symbolic=False,
 )
 
@@ -35,6 +38,9 @@ _CASADI_OPS = SimpleNamespace(
     log=ca.log,
     atan2=ca.atan2,
     stack=lambda items: ca.vertcat(*items),
+    matrix=lambda rows: ca.vertcat(*[ca.horzcat(*row) for row in rows]),
+    const=lambda a: ca.DM(np.asarray(a, dtype=float)),
+    dot=ca.dot,
     is_symbolic=True,
 )
 

@@ -20,10 +20,13 @@ and ``V_dot(x, tau_h) = -e^T Kp Lambda e - s^T (Kd + R D R^T) s <= 0``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
+import casadi as ca
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from auv_lmpc._backend import components, ops_for
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import ReferenceSample
 from auv_lmpc.vehicle import VehicleParams, coriolis, damping
@@ -94,36 +97,79 @@ class BacksteppingLaw:
     def __init__(self, params: VehicleParams, gains: BacksteppingGains | None = None) -> None:
         self.params = params
         self.gains = gains or BacksteppingGains()
-        self._Lambda = np.diag(self.gains.Lambda)
-        self._Kp = np.diag(self.gains.Kp)
-        self._Kd = np.diag(self.gains.Kd)
+        z = ca.SX.sym("z", 15)
+        terms = backstepping_terms(params, self.gains, z[0:6], z[6:9], z[9:12], z[12:15])
+        # Evaluating the expanded CasADi graph from one stacked vector is about twice as fast
+        # as the same expressions on NumPy scalars (one call, one conversion each way).
+        self._packed = ca.Function("backstepping_packed", [z], [ca.vertcat(*terms)]).expand()
 
     def evaluate(self, state: np.ndarray, ref: ReferenceSample, i: int = 0) -> BacksteppingOutput:
         """Evaluate the law at ``state`` against the ``i``-th entry of ``ref``."""
-        state = np.asarray(state, dtype=float)
-        eta, nu = state[:3], state[3:]
-        eta_d, eta_d_dot, eta_d_ddot = ref.eta_d[i], ref.eta_d_dot[i], ref.eta_d_ddot[i]
-        c, s_ = np.cos(eta[2]), np.sin(eta[2])
-        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        e = eta - eta_d
-        e[2] = float(wrap_angle(e[2]))
-        L, Kp, Kd = self._Lambda, self._Kp, self._Kd
-        eta_r_dot = eta_d_dot - L @ e
-        nu_r = R.T @ eta_r_dot
-        Rnu = R @ nu
-        s = Rnu - eta_r_dot
-        nu_r_dot = -nu[2] * R.T @ (_PI @ eta_r_dot) + R.T @ (eta_d_ddot - L @ (Rnu - eta_d_dot))
-        M = self.params.M
-        C = coriolis(self.params, nu)
-        D = damping(self.params, nu)
-        model_part = M @ nu_r_dot + C @ nu_r + D @ nu_r
-        tau = model_part - R.T @ (Kp @ e) - R.T @ (Kd @ s)
-        sigma = R.T @ s
-        offset = float(
-            -sigma @ (model_part - R.T @ (Kp @ e)) - sigma @ (D @ sigma) - e @ (Kp @ (L @ e))
+        z = np.concatenate(
+            (np.asarray(state, dtype=float), ref.eta_d[i], ref.eta_d_dot[i], ref.eta_d_ddot[i])
         )
-        V = float(0.5 * e @ (Kp @ e) + 0.5 * sigma @ (M @ sigma))
-        return BacksteppingOutput(tau=tau, V=V, sigma=sigma, offset=offset, e=e, s=s)
+        out = np.asarray(self._packed(z)).reshape(-1)
+        return BacksteppingOutput(
+            tau=out[0:3],
+            V=float(out[3]),
+            sigma=out[4:7],
+            offset=float(out[7]),
+            e=out[8:11],
+            s=out[11:14],
+        )
+
+    def function(self) -> ca.Function:
+        """The law as a CasADi function of ``(x, eta_d, eta_d_dot, eta_d_ddot)`` with
+        outputs ``(tau, V, sigma, offset, e, s)``, for use inside other CasADi graphs."""
+        names = ("x", "eta_d", "eta_d_dot", "eta_d_ddot")
+        syms = [ca.SX.sym(n, k) for n, k in zip(names, (6, 3, 3, 3), strict=True)]
+        out = backstepping_terms(self.params, self.gains, *syms)
+        return ca.Function(
+            "backstepping", syms, list(out), list(names), ["tau", "V", "sigma", "offset", "e", "s"]
+        )
+
+
+def backstepping_terms(
+    params: VehicleParams,
+    gains: BacksteppingGains,
+    x: Any,
+    eta_d: Any,
+    eta_d_dot: Any,
+    eta_d_ddot: Any,
+) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """The backstepping law and its Lyapunov data (FALCON.md §4), written once for NumPy
+    arrays and CasADi symbols.
+
+    Returns ``(tau_h, V, sigma, offset, e, s)`` with ``V_dot(x, tau) = sigma^T tau + offset``
+    (docs/theory.md §3). The heading error is wrapped to ``(-pi, pi]`` with ``atan2``.
+    """
+    o = ops_for(x, eta_d)
+    X = components(x, 6)
+    c, s_ = o.cos(X[2]), o.sin(X[2])
+    R = o.matrix([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    nu = o.stack(X[3:6])
+    d = components(o.stack(X[0:3]) - eta_d, 3)
+    e = o.stack([d[0], d[1], o.atan2(o.sin(d[2]), o.cos(d[2]))])
+    L, Kp, Kd = (o.const(np.diag(g)) for g in (gains.Lambda, gains.Kp, gains.Kd))
+    eta_r_dot = eta_d_dot - L @ e
+    nu_r = R.T @ eta_r_dot
+    Rnu = R @ nu
+    s = Rnu - eta_r_dot
+    nu_r_dot = -X[5] * (R.T @ (o.const(_PI) @ eta_r_dot)) + R.T @ (
+        eta_d_ddot - L @ (Rnu - eta_d_dot)
+    )
+    M = o.const(params.M)
+    D = damping(params, nu)
+    model_part = M @ nu_r_dot + coriolis(params, nu) @ nu_r + D @ nu_r
+    tau = model_part - R.T @ (Kp @ e) - R.T @ (Kd @ s)
+    sigma = R.T @ s
+    offset = (
+        -o.dot(sigma, model_part - R.T @ (Kp @ e))
+        - o.dot(sigma, D @ sigma)
+        - o.dot(e, Kp @ (L @ e))
+    )
+    V = 0.5 * o.dot(e, Kp @ e) + 0.5 * o.dot(sigma, M @ sigma)
+    return tau, V, sigma, offset, e, s
 
 
 def auxiliary_thrust(

@@ -210,20 +210,23 @@ def rotation(psi: Any) -> Any:
     return [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
 
 
-def coriolis(params: VehicleParams, nu: Any) -> np.ndarray:
-    """Coriolis–centripetal matrix ``C(nu)`` (rigid body + added mass), NumPy only."""
+def coriolis(params: VehicleParams, nu: Any) -> Any:
+    """Coriolis–centripetal matrix ``C(nu)`` (rigid body + added mass), 3x3 (NumPy or
+    CasADi, like ``nu``)."""
+    o = ops_for(nu)
     Mx, My, _ = params.M_diag
     u, v, _ = components(nu, 3)
-    return np.array([[0.0, 0.0, -My * v], [0.0, 0.0, Mx * u], [My * v, -Mx * u, 0.0]])
+    return o.matrix([[0.0, 0.0, -My * v], [0.0, 0.0, Mx * u], [My * v, -Mx * u, 0.0]])
 
 
-def damping(params: VehicleParams, nu: Any) -> np.ndarray:
-    """Damping matrix ``D(nu) = diag(X_u + X_u|u| |u|, ...)`` (positive), NumPy only."""
+def damping(params: VehicleParams, nu: Any) -> Any:
+    """Damping matrix ``D(nu) = diag(X_u + X_u|u| |u|, ...)`` (positive), 3x3 (NumPy or
+    CasADi, like ``nu``)."""
+    o = ops_for(nu)
     u, v, r = components(nu, 3)
     ld, qd = params.linear_damping, params.quadratic_damping
-    return np.diag(
-        [ld.X_u + qd.X_uu * abs(u), ld.Y_v + qd.Y_vv * abs(v), ld.N_r + qd.N_rr * abs(r)]
-    )
+    d = [ld.X_u + qd.X_uu * o.fabs(u), ld.Y_v + qd.Y_vv * o.fabs(v), ld.N_r + qd.N_rr * o.fabs(r)]
+    return o.matrix([[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]])
 
 
 def coriolis_damping_force(params: VehicleParams, nu: Any) -> Any:
