@@ -198,3 +198,18 @@ def test_errors_name_the_offending_field(tmp_path):
     assert "reference.x" not in output
     code, output = _bad(tmp_path, CASE1.replace("duration = 40.0", "duration = 40.1"))
     assert code == 2 and "  duration: " in output and "(top level)" not in output
+
+
+def test_output_file_may_be_overwritten_but_not_be_a_folder(tmp_path):
+    import typer
+
+    from auv_lmpc.cli import check_output_path
+
+    existing = tmp_path / "bench.json"
+    existing.write_text("{}")
+    check_output_path(existing, "--json", is_file=True)  # overwriting a file is fine
+    check_output_path(tmp_path / "new" / "bench.json", "--json", is_file=True)
+    with pytest.raises(typer.Exit):
+        check_output_path(tmp_path, "--json", is_file=True)
+    with pytest.raises(typer.Exit):
+        check_output_path(existing / "sub.json", "--json", is_file=True)

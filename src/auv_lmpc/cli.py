@@ -79,7 +79,7 @@ def check_output_path(path: Path, option: str = "--out", *, is_file: bool = Fals
     elif path.exists() and is_file and path.is_dir():
         problem = "is a folder; give a file name, e.g. bench.json"
     else:
-        parent = path if path.exists() else path.parent
+        parent = path if path.is_dir() else path.parent
         while not parent.exists() and parent != parent.parent:
             parent = parent.parent
         if not parent.is_dir():
