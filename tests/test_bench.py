@@ -17,8 +17,14 @@ runner = CliRunner()
 
 def test_bench_smoke_runs_and_writes_json(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
-    result = runner.invoke(app, ["bench", "--smoke", "--json", str(out)])
+    md = tmp_path / "bench.md"
+    result = runner.invoke(app, ["bench", "--smoke", "--json", str(out), "--markdown", str(md)])
     assert result.exit_code == 0, result.output
+    table = md.read_text().splitlines()
+    assert table[0].startswith("| case | N | mode | median ms")
+    assert sum(line.startswith("| case1 | 7 |") for line in table) == len(
+        json.loads(out.read_text())["rows"]
+    )
     assert "median" in result.output
     data = json.loads(out.read_text())
     rows = {r["mode"]: r for r in data["rows"]}

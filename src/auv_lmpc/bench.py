@@ -368,6 +368,51 @@ def write_json(report: BenchReport, path: Path) -> None:
     path.write_text(json.dumps(report.to_json(), indent=2) + "\n")
 
 
+TABLE_COLUMNS = (
+    "case",
+    "N",
+    "mode",
+    "median ms",
+    "p95 ms",
+    "max ms",
+    "solver ms",
+    "iter",
+    "IAE pos m·s",
+    "ΔIAE vs exact",
+    "speed-up vs do-mpc",
+    "vs exact",
+    "fallbacks",
+    "violations",
+)
+
+
+def table_rows(report: BenchReport) -> list[list[str]]:
+    """The benchmark as rows of text cells, one per run (columns :data:`TABLE_COLUMNS`)."""
+    rows = []
+    for r in report.rows:
+        dompc = report.row(r.case, r.horizon, "do-mpc")
+        exact = report.row(r.case, r.horizon, "ipopt")
+        rows.append(
+            [
+                r.case,
+                str(r.horizon),
+                r.mode + (f" ({r.qp_solver})" if r.qp_solver else ""),
+                f"{r.step_median_ms:.3f}",
+                f"{r.step_p95_ms:.3f}",
+                f"{r.step_max_ms:.3f}",
+                f"{r.solver_median_ms:.3f}",
+                f"{r.iterations_median:g}",
+                f"{r.iae_position:.4f}",
+                "—" if r.iae_rel_exact_pct is None else f"{r.iae_rel_exact_pct:+.3f} %",
+                "—" if dompc is None else f"{dompc.step_median_ms / r.step_median_ms:.1f}×",
+                "—" if exact is None else f"{exact.step_median_ms / r.step_median_ms:.1f}×",
+                str(r.fallbacks),
+                str(r.limit_violations),
+            ]
+        )
+    return rows
+
+
 def report_table(report: BenchReport) -> Any:
     """The benchmark as a :class:`rich.table.Table` (times in ms)."""
     from rich.table import Table
@@ -375,44 +420,26 @@ def report_table(report: BenchReport) -> Any:
     table = Table(
         title="auv-lmpc bench: per-step wall time of the whole controller step", header_style="bold"
     )
-    for col in (
-        "case",
-        "N",
-        "mode",
-        "median ms",
-        "p95 ms",
-        "max ms",
-        "solver ms",
-        "iter",
-        "IAE pos m·s",
-        "ΔIAE vs exact",
-        "speed-up vs do-mpc",
-        "vs exact",
-        "fallbacks",
-        "violations",
-    ):
+    for col in TABLE_COLUMNS:
         table.add_column(col, justify="left" if col in ("case", "mode") else "right")
-    for r in report.rows:
-        dompc = report.row(r.case, r.horizon, "do-mpc")
-        exact = report.row(r.case, r.horizon, "ipopt")
-        mode = r.mode + (f" ({r.qp_solver})" if r.qp_solver else "")
-        table.add_row(
-            r.case,
-            str(r.horizon),
-            mode,
-            f"{r.step_median_ms:.3f}",
-            f"{r.step_p95_ms:.3f}",
-            f"{r.step_max_ms:.3f}",
-            f"{r.solver_median_ms:.3f}",
-            f"{r.iterations_median:g}",
-            f"{r.iae_position:.4f}",
-            "—" if r.iae_rel_exact_pct is None else f"{r.iae_rel_exact_pct:+.3f} %",
-            "—" if dompc is None else f"{dompc.step_median_ms / r.step_median_ms:.1f}×",
-            "—" if exact is None else f"{exact.step_median_ms / r.step_median_ms:.1f}×",
-            str(r.fallbacks),
-            str(r.limit_violations),
-        )
+    for row in table_rows(report):
+        table.add_row(*row)
     return table
+
+
+def write_markdown(report: BenchReport, path: Path) -> None:
+    """Write the table, the fitted exponents and the machine as Markdown."""
+    lines = [
+        "| " + " | ".join(TABLE_COLUMNS) + " |",
+        "|" + "|".join("---" if c in ("case", "mode") else "---:" for c in TABLE_COLUMNS) + "|",
+        *("| " + " | ".join(row) + " |" for row in table_rows(report)),
+        "",
+        *(f"- {line}" for line in exponent_lines(report)),
+        "",
+        "Machine: " + ", ".join(f"{k} {v}" for k, v in report.machine.items()),
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
 
 
 def exponent_lines(report: BenchReport) -> list[str]:

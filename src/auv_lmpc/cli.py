@@ -462,9 +462,15 @@ CompileOption = Annotated[
 ]
 
 
+MarkdownOption = Annotated[
+    Path | None, typer.Option("--markdown", help="Also write the table as Markdown.")
+]
+
+
 @app.command()
 def bench(
     json_file: JsonOption = None,
+    markdown_file: MarkdownOption = None,
     smoke: SmokeOption = False,
     case: CaseOption = None,
     horizon: HorizonOption = None,
@@ -481,6 +487,8 @@ def bench(
         load_or_exit(name)
     if json_file is not None:
         check_output_path(json_file, "--json", is_file=True)
+    if markdown_file is not None:
+        check_output_path(markdown_file, "--markdown", is_file=True)
     try:
         report = bench_mod.run_bench(
             cases=cases,
@@ -514,6 +522,10 @@ def bench(
         with writing(json_file, "--json"):
             bench_mod.write_json(report, json_file)
         console.print(f"results written to [bold]{json_file}[/bold]")
+    if markdown_file is not None:
+        with writing(markdown_file, "--markdown"):
+            bench_mod.write_markdown(report, markdown_file)
+        console.print(f"table written to [bold]{markdown_file}[/bold]")
 
 
 def main() -> None:  # pragma: no cover - console entry point
