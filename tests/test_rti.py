@@ -131,14 +131,9 @@ def test_forced_qp_failure_falls_back_to_the_auxiliary_thrust() -> None:
     cfg = sc.controller
     base = sc.build_controller()
     assert isinstance(base, RealTimeLMPC)
+    assert base.problem.horizon == cfg.horizon
     ctrl = RealTimeLMPC(
-        base.params,
-        base.reference,
-        base.law,
-        sampling_period=cfg.sampling_period,
-        horizon=cfg.horizon,
-        weights=base.ocp.weights,
-        limits=base.limits,
+        base.problem,
         mode="rti",
         qp_solver="hpipm",
         qp_options={"hpipm": {"iter_max": 1}},
@@ -213,11 +208,10 @@ def test_solver_field_is_validated() -> None:
 def test_bad_mode_arguments_raise() -> None:
     ctrl = scenario("case1", "rti").build_controller()
     assert isinstance(ctrl, RealTimeLMPC)
-    kwargs = dict(sampling_period=0.2, horizon=3, weights=ctrl.ocp.weights, limits=ctrl.limits)
     with pytest.raises(ValueError, match="mode"):
-        RealTimeLMPC(ctrl.params, ctrl.reference, ctrl.law, mode="fast", **kwargs)  # type: ignore[arg-type]
+        RealTimeLMPC(ctrl.problem, mode="fast")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="QP solver"):
-        RealTimeLMPC(ctrl.params, ctrl.reference, ctrl.law, qp_solver="gurobi", **kwargs)  # type: ignore[arg-type]
+        RealTimeLMPC(ctrl.problem, qp_solver="gurobi")
 
 
 def _with_compile(value: object) -> Scenario:

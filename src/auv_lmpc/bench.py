@@ -31,9 +31,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from auv_lmpc.backstepping import BacksteppingLaw
 from auv_lmpc.controllers.base import Controller, ControlStep
-from auv_lmpc.controllers.ocp import OCPWeights
 from auv_lmpc.controllers.qp import QP_SOLVERS
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.results import result_metrics
@@ -142,20 +140,10 @@ def build_controller(sc: Scenario, mode: str) -> Controller:
     cfg = sc.controller
     if not isinstance(cfg, LMPCConfig):
         raise TypeError(f"do-mpc benchmarks need an LMPC scenario, got kind {cfg.kind!r}")
-    params = sc.vehicle_params
     return DoMPCLMPC(
-        params,
-        sc.build_reference(),
-        BacksteppingLaw(params, cfg.gains),
-        sampling_period=cfg.sampling_period,
-        horizon=cfg.horizon,
-        weights=OCPWeights(np.array(cfg.Q), np.array(cfg.R), np.array(cfg.P)),
-        limits=cfg.limits(params),
-        contraction=cfg.kind == "lmpc",
-        rk4_substeps=cfg.rk4_substeps,
+        cfg.problem(sc.vehicle_params, sc.build_reference()),
         ipopt_tol=cfg.ipopt.tol,
         ipopt_max_iter=cfg.ipopt.max_iter,
-        name=cfg.kind,
     )
 
 

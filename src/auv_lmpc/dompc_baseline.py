@@ -33,13 +33,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from auv_lmpc.backstepping import BacksteppingLaw
 from auv_lmpc.controllers.ipopt import DEFAULT_IPOPT_OPTIONS
-from auv_lmpc.controllers.lmpc_base import LMPCBase, SolveOutcome, StepProblem
-from auv_lmpc.controllers.ocp import NX, OCPWeights
-from auv_lmpc.limits import InputLimits
-from auv_lmpc.reference import Reference
-from auv_lmpc.vehicle import VehicleParams
+from auv_lmpc.controllers.lmpc_base import LMPCBase, LMPCProblem, SolveOutcome, StepProblem
+from auv_lmpc.controllers.ocp import NX
 
 
 class DoMPCUnavailableError(ImportError):
@@ -54,7 +50,8 @@ def import_do_mpc() -> Any:
             import do_mpc
     except ImportError as exc:
         raise DoMPCUnavailableError(
-            "do-mpc is not installed; install the benchmark extra: pip install 'auv-lmpc[bench]'"
+            "do-mpc is not installed; install the benchmark extra from the project folder:"
+            ' pip install ".[bench]"'
         ) from exc
     return do_mpc
 
@@ -64,41 +61,19 @@ class DoMPCLMPC(LMPCBase):
 
     Parameters
     ----------
-    params, reference, law, sampling_period, horizon, weights, limits, contraction,
-    rk4_substeps, name
-        As for :class:`~auv_lmpc.controllers.lmpc_base.LMPCBase`.
+    problem
+        The tracking problem (:class:`~auv_lmpc.controllers.lmpc_base.LMPCProblem`).
     ipopt_tol, ipopt_max_iter
         Tolerance and iteration limit of do-mpc's IPOPT.
     """
 
     def __init__(
-        self,
-        params: VehicleParams,
-        reference: Reference,
-        law: BacksteppingLaw,
-        *,
-        sampling_period: float,
-        horizon: int,
-        weights: OCPWeights,
-        limits: InputLimits,
-        contraction: bool = True,
-        rk4_substeps: int = 1,
-        ipopt_tol: float = 1e-8,
-        ipopt_max_iter: int = 200,
-        name: str = "lmpc",
+        self, problem: LMPCProblem, *, ipopt_tol: float = 1e-8, ipopt_max_iter: int = 200
     ) -> None:
-        super().__init__(
-            params,
-            reference,
-            law,
-            sampling_period=sampling_period,
-            horizon=horizon,
-            weights=weights,
-            limits=limits,
-            contraction=contraction,
-            rk4_substeps=rk4_substeps,
-            name=name,
-        )
+        super().__init__(problem)
+        params, horizon, weights = problem.params, problem.horizon, problem.weights
+        limits, contraction = problem.limits, problem.contraction
+        sampling_period = problem.sampling_period
         do_mpc = import_do_mpc()
         nu, N = params.n_thrusters, int(horizon)
         model = do_mpc.model.Model("discrete", "SX")

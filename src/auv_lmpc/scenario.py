@@ -38,6 +38,7 @@ from auv_lmpc.controllers.base import Controller
 from auv_lmpc.controllers.cascade import CascadeController, VelocityController, VelocityGains
 from auv_lmpc.controllers.kinematic_lmpc import KinematicLMPC
 from auv_lmpc.controllers.lmpc import DynamicLMPC
+from auv_lmpc.controllers.lmpc_base import LMPCProblem
 from auv_lmpc.controllers.ocp import OCPWeights
 from auv_lmpc.controllers.pid import PIDController, PIDGains
 from auv_lmpc.controllers.rti import RealTimeLMPC
@@ -154,45 +155,41 @@ class LMPCConfig(BaseModel):
             raise ValueError(f"needs 6 entries (x, y, psi, u, v, r), got {len(v)}")
         return v
 
-    def build(self, params: VehicleParams, reference: Reference) -> Controller:
-        """Instantiate the controller for ``params`` and ``reference``."""
+    def problem(self, params: VehicleParams, reference: Reference) -> LMPCProblem:
+        """The tracking problem these settings describe (independent of the solver)."""
         if len(self.R) != params.n_thrusters:
             raise ScenarioError(
                 f"controller.R: needs {params.n_thrusters} entries (one per thruster of "
                 f"vehicle {params.name!r}), got {len(self.R)}"
             )
-        law = BacksteppingLaw(params, self.gains)
-        weights = OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P))
-        if self.solver == "ipopt":
-            return DynamicLMPC(
-                params,
-                reference,
-                law,
-                sampling_period=self.sampling_period,
-                horizon=self.horizon,
-                weights=weights,
-                limits=self.limits(params),
-                contraction=self.kind == "lmpc",
-                rk4_substeps=self.rk4_substeps,
-                solver_options={"ipopt.max_iter": self.ipopt.max_iter, "ipopt.tol": self.ipopt.tol},
-                name=self.kind,
-            )
-        return RealTimeLMPC(
-            params,
-            reference,
-            law,
+        return LMPCProblem(
+            params=params,
+            reference=reference,
+            law=BacksteppingLaw(params, self.gains),
             sampling_period=self.sampling_period,
             horizon=self.horizon,
-            weights=weights,
+            weights=OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P)),
             limits=self.limits(params),
             contraction=self.kind == "lmpc",
             rk4_substeps=self.rk4_substeps,
+            name=self.kind,
+        )
+
+    def build(self, params: VehicleParams, reference: Reference) -> Controller:
+        """Instantiate the controller for ``params`` and ``reference``."""
+        problem = self.problem(params, reference)
+        if self.solver == "ipopt":
+            return DynamicLMPC(
+                problem,
+                solver_options={"ipopt.max_iter": self.ipopt.max_iter, "ipopt.tol": self.ipopt.tol},
+            )
+        return RealTimeLMPC(
+            problem,
             mode=self.solver,
             qp_solver=self.qp.solver,
             max_sqp_iterations=self.qp.max_sqp_iterations,
             sqp_tol=self.qp.sqp_tol,
             compile_qp_data=self.qp.compile,
-            name=self.kind,
         )
 
     def limits(self, params: VehicleParams) -> InputLimits:

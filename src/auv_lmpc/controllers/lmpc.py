@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from auv_lmpc.backstepping import BacksteppingLaw
 from auv_lmpc.controllers.ipopt import (
     DEFAULT_IPOPT_OPTIONS,
     Multipliers,
@@ -22,13 +21,10 @@ from auv_lmpc.controllers.lmpc_base import (
     CONTRACTION_TOL,
     LIMIT_TOL,
     LMPCBase,
+    LMPCProblem,
     SolveOutcome,
     StepProblem,
 )
-from auv_lmpc.controllers.ocp import OCPWeights
-from auv_lmpc.limits import InputLimits
-from auv_lmpc.reference import Reference
-from auv_lmpc.vehicle import VehicleParams
 
 __all__ = ["CONTRACTION_TOL", "DEFAULT_IPOPT_OPTIONS", "LIMIT_TOL", "DynamicLMPC"]
 
@@ -38,10 +34,9 @@ class DynamicLMPC(LMPCBase):
 
     Parameters
     ----------
-    params, reference, law, sampling_period, horizon, weights, limits, contraction,
-    rk4_substeps, name
-        As for :class:`~auv_lmpc.controllers.lmpc_base.LMPCBase` (``contraction=False``
-        gives the plain NMPC baseline).
+    problem
+        The tracking problem (:class:`~auv_lmpc.controllers.lmpc_base.LMPCProblem`;
+        ``contraction=False`` gives the plain NMPC baseline).
     solver_options
         Extra CasADi/IPOPT options, merged over :data:`DEFAULT_IPOPT_OPTIONS`.
 
@@ -54,32 +49,9 @@ class DynamicLMPC(LMPCBase):
     """
 
     def __init__(
-        self,
-        params: VehicleParams,
-        reference: Reference,
-        law: BacksteppingLaw,
-        *,
-        sampling_period: float,
-        horizon: int,
-        weights: OCPWeights,
-        limits: InputLimits,
-        contraction: bool = True,
-        rk4_substeps: int = 1,
-        solver_options: dict[str, Any] | None = None,
-        name: str = "lmpc",
+        self, problem: LMPCProblem, *, solver_options: dict[str, Any] | None = None
     ) -> None:
-        super().__init__(
-            params,
-            reference,
-            law,
-            sampling_period=sampling_period,
-            horizon=horizon,
-            weights=weights,
-            limits=limits,
-            contraction=contraction,
-            rk4_substeps=rk4_substeps,
-            name=name,
-        )
+        super().__init__(problem)
         self.solver = ipopt_solver("lmpc", self.ocp, solver_options)
         self._warm: Multipliers | None = None
 

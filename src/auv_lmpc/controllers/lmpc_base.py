@@ -187,64 +187,65 @@ def accept_or_fall_back(
     return fallback, StepStatus.FALLBACK_INFEASIBLE
 
 
+@dataclass(frozen=True)
+class LMPCProblem:
+    """The tracking problem an LMPC solves, declared apart from the solver that solves it
+    (every solver mode takes one).
+
+    Attributes
+    ----------
+    params : nominal vehicle parameters (predictor model)
+    reference : the reference trajectory
+    law : the auxiliary Lyapunov-based law ``h`` (backstepping)
+    sampling_period : ``delta`` (s)
+    horizon : ``N`` (steps)
+    weights : cost weights ``Q``, ``R``, ``P``
+    limits : thrust limits: magnitude (N) and per-sample step (N)
+    contraction : impose the contraction constraint (LMPC); ``False`` gives the plain NMPC
+    rk4_substeps : RK4 steps per shooting interval of the predictor
+    name : label used in results
+    """
+
+    params: VehicleParams
+    reference: Reference
+    law: BacksteppingLaw
+    sampling_period: float
+    horizon: int
+    weights: OCPWeights
+    limits: InputLimits
+    contraction: bool = True
+    rk4_substeps: int = 1
+    name: str = "lmpc"
+
+
 class LMPCBase:
     """Shared machinery of the LMPC solver modes; subclasses implement :meth:`_solve`.
 
     Parameters
     ----------
-    params
-        Nominal vehicle parameters (predictor model).
-    reference
-        The reference trajectory.
-    law
-        The auxiliary Lyapunov-based law ``h`` (backstepping).
-    sampling_period
-        ``delta`` (s).
-    horizon
-        ``N`` (steps).
-    weights
-        Cost weights ``Q``, ``R``, ``P``.
-    limits
-        Thrust limits: magnitude (N) and per-sample step (N).
-    contraction
-        Impose the contraction constraint (LMPC). ``False`` gives the plain NMPC baseline.
-    rk4_substeps
-        RK4 steps per shooting interval of the predictor.
-    name
-        Label used in results.
+    problem
+        The tracking problem (model, reference, auxiliary law, horizon, weights, limits).
     """
 
-    def __init__(
-        self,
-        params: VehicleParams,
-        reference: Reference,
-        law: BacksteppingLaw,
-        *,
-        sampling_period: float,
-        horizon: int,
-        weights: OCPWeights,
-        limits: InputLimits,
-        contraction: bool = True,
-        rk4_substeps: int = 1,
-        name: str = "lmpc",
-    ) -> None:
-        self.name = name
-        self.params = params
-        self.reference = reference
-        self.law = law
-        self.sampling_period = float(sampling_period)
-        self.limits = limits
-        self.contraction = contraction
+    def __init__(self, problem: LMPCProblem) -> None:
+        self.problem = problem
+        self.name = problem.name
+        self.params = params = problem.params
+        self.reference = problem.reference
+        self.law = problem.law
+        self.sampling_period = float(problem.sampling_period)
+        self.limits = problem.limits
+        self.contraction = problem.contraction
         self.ocp = TrackingOCP(
             params,
-            horizon=horizon,
-            sampling_period=sampling_period,
-            weights=weights,
-            limits=limits,
-            contraction=contraction,
-            rk4_substeps=rk4_substeps,
+            horizon=problem.horizon,
+            sampling_period=problem.sampling_period,
+            weights=problem.weights,
+            limits=problem.limits,
+            contraction=problem.contraction,
+            rk4_substeps=problem.rk4_substeps,
         )
-        self._window = ReferenceWindow(reference, sampling_period, horizon)
+        self._window = ReferenceWindow(problem.reference, problem.sampling_period, problem.horizon)
         self._shift = self.ocp.shift_function()
         self._B_T = np.ascontiguousarray(params.B.T)
         self._u0 = slice(int(self.ocp._u_index[0][0]), int(self.ocp._u_index[0][-1]) + 1)

@@ -28,13 +28,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from auv_lmpc.backstepping import BacksteppingLaw
-from auv_lmpc.controllers.lmpc_base import LMPCBase, SolveOutcome, StepProblem
-from auv_lmpc.controllers.ocp import OCPWeights
+from auv_lmpc.controllers.lmpc_base import LMPCBase, LMPCProblem, SolveOutcome, StepProblem
 from auv_lmpc.controllers.qp import QPSolveError, make_qp, resolve_qp_solver
-from auv_lmpc.limits import InputLimits
-from auv_lmpc.reference import Reference
-from auv_lmpc.vehicle import VehicleParams
 
 SolverMode = Literal["rti", "sqp"]
 
@@ -44,9 +39,8 @@ class RealTimeLMPC(LMPCBase):
 
     Parameters
     ----------
-    params, reference, law, sampling_period, horizon, weights, limits, contraction,
-    rk4_substeps, name
-        As for :class:`~auv_lmpc.controllers.lmpc_base.LMPCBase`.
+    problem
+        The tracking problem (:class:`~auv_lmpc.controllers.lmpc_base.LMPCProblem`).
     mode
         ``"rti"`` (one QP per sample) or ``"sqp"`` (QPs to convergence).
     qp_solver
@@ -75,23 +69,14 @@ class RealTimeLMPC(LMPCBase):
 
     def __init__(
         self,
-        params: VehicleParams,
-        reference: Reference,
-        law: BacksteppingLaw,
+        problem: LMPCProblem,
         *,
-        sampling_period: float,
-        horizon: int,
-        weights: OCPWeights,
-        limits: InputLimits,
-        contraction: bool = True,
-        rk4_substeps: int = 1,
         mode: SolverMode = "rti",
         qp_solver: str = "auto",
         qp_options: dict[str, Any] | None = None,
         max_sqp_iterations: int = 50,
         sqp_tol: float = 1e-6,
         compile_qp_data: bool | str = False,
-        name: str = "lmpc",
     ) -> None:
         if mode not in ("rti", "sqp"):
             raise ValueError(f"mode must be 'rti' or 'sqp', got {mode!r}")
@@ -99,20 +84,9 @@ class RealTimeLMPC(LMPCBase):
             raise ValueError("max_sqp_iterations must be at least 1")
         if not sqp_tol > 0:
             raise ValueError("sqp_tol must be positive")
-        super().__init__(
-            params,
-            reference,
-            law,
-            sampling_period=sampling_period,
-            horizon=horizon,
-            weights=weights,
-            limits=limits,
-            contraction=contraction,
-            rk4_substeps=rk4_substeps,
-            name=name,
-        )
+        super().__init__(problem)
         self.mode = mode
-        self.qp_solver = resolve_qp_solver(qp_solver, horizon)
+        self.qp_solver = resolve_qp_solver(qp_solver, problem.horizon)
         self.max_sqp_iterations = int(max_sqp_iterations)
         self.sqp_tol = float(sqp_tol)
         self.qp = make_qp(
@@ -121,7 +95,7 @@ class RealTimeLMPC(LMPCBase):
         self.qp_data_compiled = bool(self.qp.compiled)
         scale = np.ones(self.ocp.n_w)
         for idx in self.ocp._u_index:
-            scale[idx] = limits.magnitude
+            scale[idx] = problem.limits.magnitude
         self._inv_scale = 1.0 / scale
 
     def run_summary(self) -> dict[str, int | float | bool]:
