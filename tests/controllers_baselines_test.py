@@ -94,3 +94,25 @@ def test_pid_anti_windup_freezes_integrator_when_saturated(case1) -> None:
 def test_pid_gains_reject_negative_values() -> None:
     with pytest.raises(ValueError, match="non-negative"):
         PIDGains(Kp=(-1.0, 1.0, 1.0))
+
+
+def test_pid_integral_action_rejects_a_constant_force():
+    """A constant body force leaves a steady error under PD + feed-forward; the integral
+    term removes most of it (a wrong sign or a dead integrator would not)."""
+    from auv_lmpc.plant import Disturbances, DynamicPlant
+    from auv_lmpc.scenario import PIDConfig, load_scenario
+    from auv_lmpc.simulation import simulate
+
+    sc = load_scenario("case1")
+    ref = sc.build_reference()
+    late = {}
+    for label, gains in (("pid", PIDGains()), ("pd", PIDGains(Ki=(0.0, 0.0, 0.0)))):
+        ctrl = PIDConfig(gains=gains).build(sc.vehicle_params, ref)
+        plant = DynamicPlant(
+            sc.vehicle_params, Disturbances(tau_ext=lambda t: np.array([40.0, -40.0, 5.0]))
+        )
+        res = simulate(plant, ctrl, ref, state0=sc.initial_state.state, duration=40.0)
+        late[label] = (res.position_error[res.t >= 30.0].max(), res.position_error[-1])
+    assert late["pd"][0] > 0.015  # the bias is visible without integral action
+    assert late["pid"][0] < 0.85 * late["pd"][0]
+    assert late["pid"][1] < 0.4 * late["pd"][1]

@@ -36,6 +36,9 @@ def test_kinematic_vehicle_tracks_below_one_centimetre(case):
     # the built-in limits satisfy the bounded law's global bounds (docs/theory.md §6), so
     # the candidate command never leaves the magnitude box
     assert run.metrics["bounded_law_within_magnitude_limits"] is True
+    # the per-step record of the candidate's clip is in trajectory.csv's saturated column
+    assert res.saturated is not None
+    assert int(np.sum(res.saturated)) == run.metrics["candidate_clipped_steps"]
     ref = res.reference
     bounds = (
         load_scenario(case)

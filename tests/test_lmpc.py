@@ -40,16 +40,57 @@ def test_tracking_converges(case_runs, case):
     assert err[res.t >= 5.0].max() < 0.05
 
 
-@pytest.mark.parametrize(("case", "iae"), [("case1", 0.50), ("case2", 0.96)])
-def test_iae_near_independent_reference(case_runs, case, iae):
-    # FALCON.md §7: an independent implementation measured 0.50 / 0.96 m s.
-    assert case_runs[case].metrics["iae_position"] == pytest.approx(iae, rel=0.25)
+@pytest.mark.parametrize(("case", "iae"), [("case1", 0.447), ("case2", 0.860)])
+def test_iae_near_reference(case_runs, case, iae):
+    # Measured here (README); an independent implementation measured 0.50 / 0.96 m s
+    # (FALCON.md §7, IAE on a finer grid). No step may fall back on the nominal cases.
+    assert case_runs[case].metrics["iae_position"] == pytest.approx(iae, rel=0.03)
+    assert case_runs[case].metrics["fallback_count"] == 0
 
 
 def test_lmpc_beats_its_own_auxiliary_law(case_runs):
-    # The backstepping law alone (clipped) has IAE ~28.7 m s on case 1 (FALCON.md §7);
-    # the LMPC's first move is at least as contractive as the clipped law's.
-    assert case_runs["case1"].metrics["iae_position"] < 2.0
+    """The auxiliary law alone (clipped, same limits) tracks far worse: the LMPC's first
+    move is at least as contractive and it plans with the limits."""
+    from auv_lmpc.scenario import BacksteppingConfig
+
+    sc = load_scenario("case1")
+    law_cfg = BacksteppingConfig(gains=sc.controller.gains)
+    ref = sc.build_reference()
+    res = simulate(
+        DynamicPlant(sc.vehicle_params),
+        law_cfg.build(sc.vehicle_params, ref),
+        ref,
+        state0=sc.initial_state.state,
+        duration=sc.duration,
+    )
+    iae_law = float(np.trapezoid(res.position_error, res.t))
+    assert iae_law == pytest.approx(28.7, rel=0.05)  # FALCON.md §7
+    assert case_runs["case1"].metrics["iae_position"] < 0.05 * iae_law
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "rti"])
+def test_heading_offset_by_full_turns_changes_nothing(solver):
+    """A start heading 2 pi (or -4 pi) away is the same pose: the reference heading is
+    shifted to the vehicle's and the errors are wrapped, so the closed loop is the same."""
+    sc = load_scenario("case1")
+    sc = sc.model_copy(
+        update={"duration": 6.0, "controller": sc.controller.model_copy(update={"solver": solver})}
+    )
+    ref = sc.build_reference()
+    runs = []
+    for turns in (0, 1, -2):
+        state0 = sc.initial_state.state + np.array([0, 0, 2 * np.pi * turns, 0, 0, 0])
+        res = simulate(
+            DynamicPlant(sc.vehicle_params),
+            sc.build_controller(ref),
+            ref,
+            state0=state0,
+            duration=sc.duration,
+        )
+        runs.append(res)
+    for res in runs[1:]:
+        np.testing.assert_allclose(res.position_error, runs[0].position_error, atol=1e-8)
+        np.testing.assert_allclose(res.commands, runs[0].commands, atol=1e-5)
 
 
 def test_forced_solver_failure_falls_back_to_admissible_thrust():

@@ -113,3 +113,17 @@ def test_scaled_vehicle_changes_only_hydrodynamics(falcon):
     assert scaled.linear_damping.X_u == pytest.approx(1.3 * falcon.linear_damping.X_u)
     assert scaled.added_mass.Y_vdot == pytest.approx(1.3 * falcon.added_mass.Y_vdot)
     np.testing.assert_array_equal(scaled.B, falcon.B)
+
+
+@given(psi=angles, r=st.floats(-1.5, 1.5), vx=speeds, vy=speeds)
+def test_current_couples_through_the_yaw_rate(falcon, psi, r, vx, vy):
+    """At nu_r = (0, 0, r) the relative-velocity model gives nu_dot = nu_c_dot =
+    -S(r) nu_c = (r v_c, -r u_c, ...) for a constant earth-fixed current."""
+    uc = np.cos(psi) * vx + np.sin(psi) * vy
+    vc = -np.sin(psi) * vx + np.cos(psi) * vy
+    state = np.array([0.0, 0.0, psi, uc, vc, r])
+    xdot = state_derivative(falcon, state, np.zeros(3), current=np.array([vx, vy]))
+    assert xdot[3] == pytest.approx(r * vc, abs=1e-12)
+    assert xdot[4] == pytest.approx(-r * uc, abs=1e-12)
+    # the earth-frame velocity is the current plus the (zero) relative translation
+    assert xdot[0] == pytest.approx(vx, abs=1e-12) and xdot[1] == pytest.approx(vy, abs=1e-12)

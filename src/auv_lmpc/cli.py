@@ -346,7 +346,7 @@ def roa(
         return f"{sum(o.converged for o in starts)} / {len(starts)}"
 
     for name, value in (
-        ("rho (certified level)", _fmt(summary["rho"])),
+        ("rho (estimated level)", _fmt(summary["rho"])),
         ("V at zero position error", _fmt(summary["slice"]["V_at_zero_position_error"])),
         ("largest position error inside", _fmt(region.extent, " m")),
         ("starts inside / outside", f"{summary['n_inside']} / {summary['n_outside']}"),

@@ -52,7 +52,11 @@ class Disturbances:
     tau_ext : body-frame external force ``[F_u, F_v, F_r]`` (N, N, N m) as a function of
         time, or ``None``
     current_rate : ``dV_c/dt`` (m/s^2) for a time-varying current, or ``None`` (constant).
-        With ``nu = nu_r + R^T V_c`` it adds ``R^T dV_c/dt`` to ``nu_dot``.
+        With ``nu = nu_r + R^T V_c`` it adds ``R^T dV_c/dt`` to ``nu_dot``. Fossen (2011)
+        §10.3 treats a constant current; for a slowly varying, spatially uniform one the
+        relative-velocity model used here (the whole inertia ``M`` acting on ``nu_r``) also
+        contains the Froude–Krylov force ``M_RB R^T dV_c/dt`` of the accelerating water on a
+        neutrally buoyant body (about 1 N in ``case1-current``).
     """
 
     current: VectorOfTime | None = None

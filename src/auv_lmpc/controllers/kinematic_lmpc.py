@@ -286,6 +286,7 @@ class KinematicLMPC:
                 "V": aux.V,
                 "solver_time_s": answer.solver_time_s,
                 "candidate_clipped": float(clipped),
+                "saturated": float(clipped),
             },
         )
 

@@ -12,8 +12,10 @@ al. 2018 / MPC4AMVs, :func:`auv_lmpc.reference.feedforward_tau`) is added::
 
 The derivative term uses the measured velocity, so nothing is differentiated
 numerically. Anti-windup is conditional integration plus a clamp: the integrator is
-frozen on any step whose allocated thrust was clipped, and each component of ``z`` is
-bounded so that ``|Ki_i z_i|`` never exceeds ``integral_limit`` (N or N m).
+frozen on any step whose allocated thrust was clipped, and each component of the
+earth-frame integral ``z`` is bounded so that ``|Ki_i z_i| <= integral_limit_i`` (N or N m).
+The applied body-frame term ``Ki R^T z`` mixes the x and y components, so in surge and sway
+it can reach about ``sqrt(2)`` times that bound when the two gains differ.
 
 Default gains (:class:`PIDGains`) come from pole placement on the linearised axis
 ``M_i e'' + Kd_i e' + Kp_i e = 0``: ``Kp_i = M_i omega_i^2``, ``Kd_i = 2 zeta omega_i M_i``,

@@ -103,6 +103,11 @@ class RealTimeLMPC(LMPCBase):
         return {"qp_data_compiled": self.qp_data_compiled}
 
     def _solve(self, problem: StepProblem) -> SolveOutcome:
+        """One QP at the shifted previous solution (``"rti"``), or QPs to convergence
+        (``"sqp"``, and ``"rti"`` whenever there is no previous solution: at the first
+        sample and after a fallback, starting from the auxiliary roll-out). An RTI start
+        that does not converge within ``max_sqp_iterations`` is still passed on; the answer
+        checks and the fallback apply to it as to every answer."""
         tic = time.perf_counter()
         qp, p = self.qp, problem.p
         try:
