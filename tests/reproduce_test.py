@@ -22,7 +22,7 @@ def test_reproduce_case1_matches_independent_reference(tmp_path: Path) -> None:
         assert (tmp_path / fig).stat().st_size > 10_000
     rows = {r["controller"]: r for r in csv.DictReader((tmp_path / "reproduction.csv").open())}
     ref = REFERENCE_NUMBERS["case1"]
-    # FALCON.md §7 (independent implementation): LMPC IAE 0.50 m s, 5 cm at 1.2 s;
+    # An independent implementation (README): LMPC IAE 0.50 m s, 5 cm at 1.2 s;
     # backstepping h alone 28.7 m s. Tolerances: 20 % on IAE, one sample on convergence.
     assert float(rows["lmpc"]["iae_position"]) == pytest.approx(ref["lmpc_iae"], rel=0.2)
     assert float(rows["lmpc"]["convergence_time_s"]) == pytest.approx(ref["lmpc_conv"], abs=0.21)

@@ -1,4 +1,4 @@
-"""The auxiliary backstepping law against its Lyapunov theory (FALCON.md §4)."""
+"""The auxiliary backstepping law against its Lyapunov theory (Shen et al. 2018)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The dynamic LMPC in closed loop on the seed's two cases (seed §IV, FALCON.md §7)."""
+"""The dynamic LMPC in closed loop on the seed's two cases (seed §IV; independent reference
+numbers in the README)."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def test_tracking_converges(case_runs, case):
 @pytest.mark.parametrize(("case", "iae"), [("case1", 0.447), ("case2", 0.860)])
 def test_iae_near_reference(case_runs, case, iae):
     # Measured here (README); an independent implementation measured 0.50 / 0.96 m s
-    # (FALCON.md §7, IAE on a finer grid). No step may fall back on the nominal cases.
+    # (IAE on a finer grid). No step may fall back on the nominal cases.
     assert case_runs[case].metrics["iae_position"] == pytest.approx(iae, rel=0.03)
     assert case_runs[case].metrics["fallback_count"] == 0
 
@@ -64,7 +65,9 @@ def test_lmpc_beats_its_own_auxiliary_law(case_runs):
         duration=sc.duration,
     )
     iae_law = float(np.trapezoid(res.position_error, res.t))
-    assert iae_law == pytest.approx(28.7, rel=0.05)  # FALCON.md §7
+    assert iae_law == pytest.approx(
+        28.7, rel=0.05
+    )  # the independent implementation's number (README)
     assert case_runs["case1"].metrics["iae_position"] < 0.05 * iae_law
 
 

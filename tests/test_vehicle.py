@@ -25,7 +25,7 @@ angles = st.floats(-10.0, 10.0, allow_nan=False)
 
 
 def test_falcon_inertia_matches_reference(falcon):
-    # FALCON.md §1: M = diag(283.6, 593.2, 29.0).
+    # Shen et al. 2018 / MPC4AMVs: M = diag(283.6, 593.2, 29.0).
     np.testing.assert_allclose(falcon.M_diag, (283.6, 593.2, 29.0), atol=1e-9)
 
 

@@ -84,7 +84,7 @@ class BacksteppingOutput:
 
 
 class BacksteppingLaw:
-    """Backstepping tracking law ``h(x)`` with its Lyapunov function (FALCON.md §4).
+    """Backstepping tracking law ``h(x)`` with its Lyapunov function (Shen et al. 2018).
 
     Parameters
     ----------
@@ -137,7 +137,7 @@ def backstepping_terms(
     eta_d_dot: Any,
     eta_d_ddot: Any,
 ) -> tuple[Any, Any, Any, Any, Any, Any]:
-    """The backstepping law and its Lyapunov data (FALCON.md §4), written once for NumPy
+    """The backstepping law and its Lyapunov data (Shen et al. 2018), written once for NumPy
     arrays and CasADi symbols.
 
     Returns ``(tau_h, V, sigma, offset, e, s)`` with ``V_dot(x, tau) = sigma^T tau + offset``

@@ -3,7 +3,7 @@
 The vehicle is a unicycle ``eta_dot = [v cos psi, v sin psi, w]`` commanded by its surge
 speed ``v`` (m/s) and yaw rate ``w`` (rad/s); the reference is the virtual vehicle of
 seed eq. 7 with speed ``v_d = u_d`` and yaw rate ``w_d = r_d``. The tracking error in the
-vehicle frame (Kanayama et al. 1990; FALCON.md §6) is
+vehicle frame (Kanayama et al. 1990; seed eqs. 10–14) is
 
     [x_e, y_e, th_e] = [[cos psi, sin psi, 0], [-sin psi, cos psi, 0], [0, 0, 1]] (eta_d - eta)
 

@@ -5,8 +5,8 @@ LMPC red), the tracking error (Figs. 3 and 6) and the control input (Figs. 4 and
 figure images are not part of the text we have; the text says only that the black curve
 is the reference, the red one the AUV under the LMPC, and that "the AUV can track the
 time-varying reference trajectory". The report therefore compares each figure with what
-the text states and with independent reference numbers (FALCON.md §7: position IAE
-0.50 / 0.96 m s, 5 cm convergence at 1.2 / 1.4 s; backstepping alone 28.7 / 6.0 m s).
+the text states and with the numbers of an independent implementation of the same LMPC
+(position IAE 0.50 / 0.96 m s, 5 cm convergence at 1.2 / 1.4 s; backstepping alone 28.7 / 6.0 m s).
 
 The backstepping comparison runs the LMPC's own auxiliary law ``h`` (MPC4AMVs gains,
 all ones) alone, allocated and clipped — the input the LMPC falls back to — and, for
@@ -32,7 +32,8 @@ REFERENCE_NUMBERS = {
     "case1": {"lmpc_iae": 0.50, "lmpc_conv": 1.2, "bs_iae": 28.7},
     "case2": {"lmpc_iae": 0.96, "lmpc_conv": 1.4, "bs_iae": 6.0},
 }
-"""Independent reference figures (FALCON.md §7; Shen et al. 2018 / MPC4AMVs settings)."""
+"""Independent reference figures (an independent implementation with the Shen et al. 2018 /
+MPC4AMVs settings)."""
 FIGURE_NUMBERS = {"case1": (2, 3, 4), "case2": (5, 6, 7)}
 LABELS = {
     "lmpc": "lmpc",

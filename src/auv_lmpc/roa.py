@@ -1,6 +1,6 @@
 """Region of attraction of the dynamic LMPC: a sublevel set of the backstepping ``V``.
 
-The backstepping Lyapunov function (FALCON.md §4) is, in the error coordinates
+The backstepping Lyapunov function (Shen et al. 2018) is, in the error coordinates
 ``e = eta - eta_d`` and ``sigma = R^T s`` (body-frame sliding variable),
 
     V = 1/2 e^T K_p e + 1/2 sigma^T M sigma .
