@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from auv_lmpc.controllers.lmpc_base import ReferenceWindow, shift_function
+from auv_lmpc.controllers.lmpc_base import ReferenceWindow
 from auv_lmpc.reference import Reference
 from auv_lmpc.scenario import load_scenario
 
@@ -30,7 +30,7 @@ def test_shift_moves_the_solution_one_sample_ahead() -> None:
     X = rng.normal(size=(ocp.N + 1, 6))
     U = rng.normal(size=(ocp.N, 4))
     x0 = rng.normal(size=6)
-    Xs, Us = ocp.unpack(shift_function(ocp)(ocp.pack(X, U), x0).full().ravel())
+    Xs, Us = ocp.unpack(ocp.shift_function()(ocp.pack(X, U), x0).full().ravel())
     np.testing.assert_allclose(Xs[0], x0)
     np.testing.assert_allclose(Xs[1:-1], X[2:])
     np.testing.assert_allclose(Xs[-1], ocp.F(X[-1], U[-1]).full().ravel())

@@ -160,21 +160,17 @@ def _case_sections(case: str, cr: CaseRuns, figs: dict[str, str]) -> list[Sectio
         f"gives {tuned['iae_position']:.3f} m·s, so the LMPC's margin over a tuned "
         f"backstepping law is a factor {tuned['iae_position'] / m['iae_position']:.1f}."
     )
+    seed_figures = zip(
+        (a, b, c),
+        ("trajectory", "tracking error", "control input"),
+        (traj, err, inp),
+        files[:3],
+        strict=True,
+    )
     return [
-        Section(
-            f"{case}: Fig. {a} — trajectory",
-            paragraphs=[traj],
-            figures=[(files[0], figs[files[0]])],
-        ),
-        Section(
-            f"{case}: Fig. {b} — tracking error",
-            paragraphs=[err],
-            figures=[(files[1], figs[files[1]])],
-        ),
-        Section(
-            f"{case}: Fig. {c} — control input",
-            paragraphs=[inp],
-            figures=[(files[2], figs[files[2]])],
+        *(
+            Section(f"{case}: Fig. {n} — {what}", paragraphs=[text], figures=[(f, figs[f])])
+            for n, what, text, f in seed_figures
         ),
         Section(
             f"{case}: comparison with backstepping",

@@ -23,13 +23,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from auv_lmpc.backstepping import BacksteppingLaw, BacksteppingOutput, auxiliary_thrust
 from auv_lmpc.controllers.base import ControlStep, StepStatus
 from auv_lmpc.controllers.ocp import NX, OCPWeights, TrackingOCP
-from auv_lmpc.controllers.transcription import MultipleShootingOCP
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference, ReferenceSample
 from auv_lmpc.vehicle import VehicleParams
@@ -134,12 +132,6 @@ class ReferenceWindow:
             tab.nu_d_dot[sl],
         )
         return ref, self._state[sl].copy()
-
-
-def shift_function(ocp: MultipleShootingOCP) -> ca.Function:
-    """``w_guess = shift(w_prev, x0)``: the previous solution moved one sample ahead
-    (:meth:`~auv_lmpc.controllers.transcription.MultipleShootingOCP.shift_function`)."""
-    return ocp.shift_function()
 
 
 def accept_or_fall_back(
