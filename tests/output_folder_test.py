@@ -288,6 +288,48 @@ def test_atomic_file_replaces_whole(tmp_path):
     assert path.read_text() == "new" and [p.name for p in tmp_path.iterdir()] == ["bench.json"]
 
 
+def test_the_next_file_write_removes_only_stale_temporary_files_and_logs_it(
+    tmp_path, monkeypatch, caplog
+):
+    path = tmp_path / "bench.json"
+    # A writer killed between writing its temporary file and the rename.
+    code = (
+        "import os, sys; from pathlib import Path; from auv_lmpc import output_folder as o;"
+        " os.replace = lambda *a: os._exit(9); o.write_file_atomic(Path(sys.argv[1]), 'half')"
+    )
+    killed = subprocess.run([sys.executable, "-c", code, str(path)], check=False)
+    assert killed.returncode == 9
+    (left,) = tmp_path.iterdir()
+    assert left.name.startswith(".bench.json.partial-") and left.read_text() == "half"
+    alive = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    tag = output_folder._host_tag()
+    try:
+        live = tmp_path / f".bench.json.partial-{alive.pid}-{tag}-aaaa"
+        pid = left.name.split("-")[1]
+        elsewhere = (
+            tmp_path / f".bench.json.partial-{pid}-{'0' if tag[0] != '0' else '1'}{tag[1:]}-b"
+        )
+        foreign = tmp_path / ".bench.json.partial-cccc"  # not named by auv-lmpc
+        other = tmp_path / f".other.json.partial-{pid}-{tag}-dddd"  # another target's
+        for p in (live, elsewhere, foreign, other):
+            p.write_text("{")
+        young = tmp_path / f".bench.json.partial-{pid}-{tag}-eeee"
+        young.write_text("{")
+        os.utime(young, (time.time() + 3600, time.time() + 3600))  # after this process started
+        monkeypatch.setattr(output_folder, "_PROCESS_START", time.time() + 60)  # a later process
+        with caplog.at_level("WARNING", logger="auv_lmpc.output_folder"):
+            write_file_atomic(path, "whole")
+    finally:
+        alive.kill()
+        alive.wait()
+    assert path.read_text() == "whole" and not left.exists()
+    assert all(p.exists() for p in (live, elsewhere, foreign, other, young))
+    removed = [
+        r.getMessage() for r in caplog.records if "interrupted auv-lmpc write" in r.getMessage()
+    ]
+    assert len(removed) == 1 and str(left) in removed[0] and f"process {pid}" in removed[0]
+
+
 def test_plant_failure_mid_run_writes_the_partial_run(tmp_path, scenario_file, monkeypatch):
     real = DynamicPlant.derivative
 

@@ -118,3 +118,27 @@ def test_rk4_plant_follows_the_thruster_lag_and_fault_like_dop853() -> None:
             states[i] = integrate_hold(plant, 0.1 * k, states[i], T, 0.1)
     np.testing.assert_allclose(states[1], states[0], atol=1e-8)
     assert np.max(np.abs(states[0])) > 1e-3
+
+
+def test_plants_of_one_configuration_share_one_rk4_function(falcon) -> None:
+    # A campaign builds a plant per run; runs with the same plant configuration (the
+    # controllers of one draw) share the traced RK4 function, others do not.
+    base = {"integrator": "rk4", "current": (0.1, "0.05*sin(t)")}
+    a, b = (PlantConfig.model_validate(base).build(falcon) for _ in range(2))
+    faulty = PlantConfig.model_validate(
+        {**base, "fault": {"thruster": 2, "effectiveness": 0.3, "start": 0.1}}
+    ).build(falcon)
+    other = PlantConfig.model_validate({**base, "current": (0.2, "0.05*sin(t)")}).build(falcon)
+    heavier = PlantConfig.model_validate({**base, "hydrodynamic_factor": 1.2}).build(falcon)
+    x0 = np.array([0.1, -0.2, 0.3, 0.4, 0.0, 0.1])
+    T = np.array([100.0, -50.0, 30.0, 0.0])
+    runs = [p.advance(0.0, x0, T, 0.2) for p in (a, b, faulty, other, heavier)]
+    assert a._rk4 is b._rk4 is faulty._rk4
+    assert other._rk4 is not a._rk4 and heavier._rk4 is not a._rk4
+    np.testing.assert_array_equal(runs[0], runs[1])
+    # the shared function gives what a plant tracing its own gives
+    own = DynamicPlant(
+        faulty.params, faulty.disturbances, fault=faulty.fault, integrator="rk4"
+    ).advance(0.0, x0, T, 0.2)
+    np.testing.assert_array_equal(runs[2], own)
+    assert not np.array_equal(runs[0], runs[2]) and not np.array_equal(runs[0], runs[3])

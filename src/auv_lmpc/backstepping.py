@@ -32,6 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from auv_lmpc._backend import components, matvec, ops_for
+from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import ReferenceSample
 from auv_lmpc.vehicle import VehicleParams, coriolis, damping, disturbance_force
@@ -107,6 +108,7 @@ class BacksteppingLaw:
         # Evaluating the expanded CasADi graph from one stacked vector is about twice as fast
         # as the same expressions on NumPy scalars (one call, one conversion each way).
         self._packed = ca.Function("backstepping_packed", [z], [ca.vertcat(*terms)]).expand()
+        self._packed_call = BufferedFunction(self._packed)
 
     def evaluate(
         self,
@@ -119,8 +121,12 @@ class BacksteppingLaw:
         ``disturbance`` ``[V_x, V_y, b_u, b_v, b_r]`` on the disturbance-aware model
         (``tau_h - w`` and ``V_dot`` offset ``+ sigma^T w``, module docstring)."""
         state = np.asarray(state, dtype=float)
-        z = np.concatenate((state, ref.eta_d[i], ref.eta_d_dot[i], ref.eta_d_ddot[i]))
-        out = np.asarray(self._packed(z)).reshape(-1)
+        z = self._packed_call.inputs[0]
+        z[0:6] = state
+        z[6:9] = ref.eta_d[i]
+        z[9:12] = ref.eta_d_dot[i]
+        z[12:15] = ref.eta_d_ddot[i]
+        out = self._packed_call.evaluate()[0]
         tau, sigma, offset = out[0:3], out[4:7], float(out[7])
         if disturbance is not None:
             w = disturbance_force(self.params, state, disturbance[0:2], disturbance[2:5])

@@ -28,7 +28,12 @@ exists, and it logs each removal. A folder without the marker, from another host
 from a live process is left alone.
 
 Single files (``bench --json``, ``--markdown``) are written with :func:`write_file_atomic`
-(a temporary file beside the target, then :func:`os.replace`).
+(a temporary file beside the target, then :func:`os.replace`). A file holds no marker, so
+the temporary file's name carries it: ``.NAME.partial-PID-HOST-XXXX`` (the writing
+process and a 6-hex-digit tag of its host). The next write to the same file removes the
+temporary files a killed run left (:func:`remove_stale_partial_files`) by the same rule
+as the folders: named so, last modified before the current process started, by a process
+of this host that no longer exists; each removal is logged. Any other file is left alone.
 
 Examples
 --------
@@ -47,10 +52,12 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import json
 import logging
 import os
+import re
 import shutil
 import socket
 import tempfile
@@ -106,12 +113,15 @@ def check_writable_path(path: Path, *, is_file: bool = False) -> None:
         missing.append(ancestor.name)
         ancestor = ancestor.parent
     limit = _name_max(ancestor)
-    # The staging folder's name is the target's plus a suffix of at most 20 bytes.
+    # The staging folder's name is the target's plus a suffix of at most 20 bytes; a
+    # file's temporary name (with the writer's pid and host tag) at most 40.
+    extra = 40 if is_file else 20
     for part in {*missing, path.name}:
-        if len(part.encode()) + 20 > limit:
+        if len(part.encode()) + extra > limit:
             raise OutputFolderError(
                 f"has a name of {len(part.encode())} bytes ({part[:24]!r}...); the file system"
-                f" allows {limit} (and {limit - 20} here, for the staging name): use a shorter one"
+                f" allows {limit} (and {limit - extra} here, for the staging name): use a"
+                " shorter one"
             )
     if len(str(path.absolute()).encode()) + 40 > _path_max(ancestor):
         raise OutputFolderError("is too long a path for the file system; use a shorter one")
@@ -345,12 +355,79 @@ class OutputFolder:
             shutil.rmtree(old, ignore_errors=True)
 
 
+def _host_tag() -> str:
+    """Six hex digits naming this host in a temporary file's name."""
+    return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:6]
+
+
+def _partial_prefix(path: Path) -> str:
+    """The temporary name of ``path`` while this process writes it (before the random
+    part): ``.NAME.partial-PID-HOST-``."""
+    return f".{path.name}.partial-{os.getpid()}-{_host_tag()}-"
+
+
+def remove_stale_partial_files(path: Path) -> list[Path]:
+    """Remove the temporary files a killed :func:`write_file_atomic` left beside ``path``;
+    return them.
+
+    Only regular files named ``.NAME.partial-PID-HOST-*`` whose ``HOST`` tag is this
+    host's, last modified before this process started, whose process ``PID`` has ended,
+    are removed; each removal is logged (warning).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> root = Path(tempfile.mkdtemp())
+    >>> left = root / f".bench.json.partial-{2**22 + 7}-{_host_tag()}-abc"
+    >>> _ = left.write_text("{")
+    >>> os.utime(left, (0.0, 0.0))  # written long before this process started
+    >>> other = root / ".bench.json.partial-xyz"  # not named by auv-lmpc: kept
+    >>> _ = other.write_text("{")
+    >>> [p.name == left.name for p in remove_stale_partial_files(root / "bench.json")]
+    [True]
+    >>> left.exists(), other.exists()
+    (False, True)
+    """
+    path = Path(path)
+    removed: list[Path] = []
+    if not path.parent.is_dir():
+        return removed
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.partial-(\d+)-([0-9a-f]{{6}})-")
+    for leftover in sorted(path.parent.glob(f".{glob.escape(path.name)}.partial-*")):
+        match = pattern.match(leftover.name)
+        if match is None or match.group(2) != _host_tag() or not leftover.is_file():
+            continue
+        pid = int(match.group(1))
+        try:
+            modified = leftover.stat().st_mtime
+        except OSError:
+            continue
+        if modified >= _PROCESS_START or pid == os.getpid() or _pid_alive(pid):
+            continue
+        with contextlib.suppress(OSError):
+            leftover.unlink()
+        if not leftover.exists():
+            made = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(modified))
+            logger.warning(
+                "removed %s: a temporary file of an interrupted auv-lmpc write (written by"
+                " process %d at %s, which no longer runs)",
+                leftover,
+                pid,
+                made,
+            )
+            removed.append(leftover)
+    return removed
+
+
 def write_file_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file beside it and a rename, so a
-    reader sees the old file or the whole new one, never a part."""
+    reader sees the old file or the whole new one, never a part. Temporary files a killed
+    earlier write left beside ``path`` are removed first
+    (:func:`remove_stale_partial_files`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.partial-", dir=path.parent)
+    remove_stale_partial_files(path)
+    fd, tmp = tempfile.mkstemp(prefix=_partial_prefix(path), dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
@@ -368,6 +445,7 @@ __all__ = [
     "STAGING_MARKER",
     "check_writable_path",
     "is_output_folder",
+    "remove_stale_partial_files",
     "remove_stale_staging",
     "verify_manifest",
     "write_file_atomic",

@@ -11,6 +11,7 @@ Disturbances and a thruster fault act on the plant only.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -30,6 +31,11 @@ PLANT_ATOL = 1e-10
 VectorOfTime = Callable[[float], np.ndarray]
 PlantIntegrator = Literal["dop853", "rk4"]
 PLANT_INTEGRATORS: tuple[PlantIntegrator, ...] = ("dop853", "rk4")
+RK4_CACHE_SIZE = 32
+"""RK4 hold functions a process keeps, by plant configuration (least recently used
+dropped first): the runs of a campaign that share a plant share its function."""
+_RK4_HOLDS: OrderedDict[str, RK4Hold] = OrderedDict()
+
 _HINT = (
     "check the [plant] signals (current, tau_ext: they must stay bounded over the run) "
     "and initial_state"
@@ -133,6 +139,7 @@ class DynamicPlant:
         fault: ThrusterFault | None = None,
         integrator: PlantIntegrator = "dop853",
         substeps: int = DEFAULT_SUBSTEPS,
+        rk4_key: str | None = None,
     ) -> None:
         if integrator not in PLANT_INTEGRATORS:
             raise ValueError(
@@ -150,6 +157,7 @@ class DynamicPlant:
         self.substeps = int(substeps)
         self.input_names: tuple[str, ...] = tuple(f"T{i + 1}" for i in range(params.n_thrusters))
         self._rk4: RK4Hold | None = None
+        self._rk4_key = None if rk4_key is None else f"{rk4_key}|{self.substeps}"
         self.time_constant = float(params.thrusters.time_constant)
         self._thrust = np.zeros(params.n_thrusters)  # actual thrust at the hold's start
         self._hold_start = 0.0
@@ -274,16 +282,30 @@ class DynamicPlant:
             thrust = command + (start - command) * ca.exp(-(t - t_k) / self.time_constant)
         return self.symbolic_derivative(t, state, thrust * factor)
 
+    def _rk4_hold(self) -> RK4Hold:
+        """The RK4 hold function: built here, or shared with an earlier plant of the same
+        ``rk4_key`` in this process."""
+        key = self._rk4_key
+        if key is not None and key in _RK4_HOLDS:
+            _RK4_HOLDS.move_to_end(key)
+            return _RK4_HOLDS[key]
+        hold = RK4Hold(
+            self._hold_rhs,
+            n_state=len(self.state_names),
+            n_input=3 * self.params.n_thrusters + 1,
+            substeps=self.substeps,
+        )
+        if key is not None:
+            _RK4_HOLDS[key] = hold
+            while len(_RK4_HOLDS) > RK4_CACHE_SIZE:
+                _RK4_HOLDS.popitem(last=False)
+        return hold
+
     def _advance_rk4(
         self, t0: float, state: np.ndarray, command: np.ndarray, factor: np.ndarray, h: float
     ) -> np.ndarray:
         if self._rk4 is None:
-            self._rk4 = RK4Hold(
-                self._hold_rhs,
-                n_state=len(self.state_names),
-                n_input=3 * self.params.n_thrusters + 1,
-                substeps=self.substeps,
-            )
+            self._rk4 = self._rk4_hold()
         u = np.concatenate([command, self._thrust, factor, [self._hold_start]])
         x = self._rk4(t0, state, u, h)
         if not np.all(np.isfinite(x)):

@@ -33,6 +33,7 @@ True
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from typing import Annotated
 
@@ -197,12 +198,24 @@ class PlantConfig(BaseModel):
                 f"plant.fault.thruster: {self.fault.thruster} is not a thruster of vehicle "
                 f"{params.name!r} (1 to {params.n_thrusters})"
             )
+        plant_params = self.plant_params(params)
+        # What the RK4 hold traces: the plant's vehicle and its disturbance signals (the
+        # fault and the lag's state are inputs of the traced function).
+        key = json.dumps(
+            {
+                "vehicle": plant_params.model_dump(mode="json"),
+                "current": self.current,
+                "tau_ext": self.tau_ext,
+            },
+            sort_keys=True,
+        )
         return DynamicPlant(
-            self.plant_params(params),
+            plant_params,
             self.disturbances(),
             fault=None if self.fault is None else self.fault.build(),
             integrator=self.integrator,
             substeps=self.rk4_substeps,
+            rk4_key=key,
         )
 
     def build_noise(self) -> MeasurementNoise | None:

@@ -9,7 +9,8 @@ symbolically once, takes ``substeps`` classical RK4 steps over each held sample 
 evaluates the result as one CasADi function call. With the default 10 substeps per
 0.2 s sample (``dt = 0.02 s``) it agrees with DOP853 to better than 1e-6 m in position
 over a full closed-loop run of ``case1`` (``tests/plant_rk4_test.py``), at a fraction of
-the cost (``auv-lmpc bench --campaign``).
+the cost (``auv-lmpc bench --campaign``). It is evaluated on bound buffers
+(:class:`~auv_lmpc.casadi_buffer.BufferedFunction`), without a conversion per call.
 
 It is a different discretisation from the predictor's (one RK4 step per sample inside
 the OCP): the plant stays the accurate "true" system, the predictor the coarse model.
@@ -30,6 +31,8 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+
+from auv_lmpc.casadi_buffer import BufferedFunction
 
 DEFAULT_SUBSTEPS = 10
 """RK4 steps per held sample (``dt = delta / substeps``)."""
@@ -62,8 +65,13 @@ class RK4Hold:
         t = ca.SX.sym("t")
         dt = ca.SX.sym("dt")
 
+        # Trace the right-hand side once (the costly part of the build) and call it four
+        # times: each call inlines the same expression graph.
+        t_s, x_s = ca.SX.sym("t"), ca.SX.sym("x", n_state)
+        rhs_function = ca.Function("plant_rhs", [t_s, x_s, u], [ca.vertcat(rhs(t_s, x_s, u))])
+
         def f(tk: Any, xk: Any) -> Any:
-            return ca.vertcat(rhs(tk, xk, u))
+            return rhs_function(tk, xk, u)
 
         k1 = f(t, x)
         k2 = f(t + dt / 2, x + dt / 2 * k1)
@@ -78,11 +86,11 @@ class RK4Hold:
         for i in range(self.substeps):
             xk = step(xk, um, t0 + i * h / self.substeps, h / self.substeps)
         self._function = ca.Function("plant_rk4_hold", [xm, um, t0, h], [xk]).expand()
+        self._call = BufferedFunction(self._function)
 
     def __call__(self, t0: float, state: np.ndarray, command: np.ndarray, h: float) -> np.ndarray:
         """The state after holding ``command`` over ``[t0, t0 + h]``."""
-        out = self._function(state, command, t0, h)
-        return np.asarray(out, dtype=float).reshape(-1)
+        return self._call(state, command, t0, h)[0]
 
 
 __all__ = ["DEFAULT_SUBSTEPS", "RK4Hold"]

@@ -40,6 +40,7 @@ import numpy as np
 
 from auv_lmpc._backend import dot
 from auv_lmpc.backstepping import BacksteppingGains, lyapunov_value
+from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.vehicle import VehicleParams
 
 SAMPLED_TOL_ABS = 1e-7
@@ -95,14 +96,15 @@ class SampledContraction:
             ["V_next", "dV_next_dT"],
         ).expand()
         self._n_theta = F.size1_in(2) if theta else 0
+        self._call = BufferedFunction(self.function)
 
     def value(
         self, x0: np.ndarray, T: np.ndarray, x_ref1: np.ndarray, theta: Any = None
     ) -> tuple[float, np.ndarray]:
         """``phi(T) = V(t_{k+1}, F(x0, T[, theta]))`` and ``d phi / d T``."""
         extra = [np.zeros(self._n_theta) if theta is None else theta] if self._n_theta else []
-        V, g = self.function(x0, T, x_ref1, *extra)
-        return float(V), np.asarray(g, dtype=float).reshape(-1)
+        V, g = self._call(x0, T, x_ref1, *extra)
+        return float(V[0]), g
 
     def value_at_state(self, x1: np.ndarray, x_ref1: np.ndarray) -> float:
         """``V(t_{k+1}, x1)`` for a state ``x1`` at the next sample (e.g. the plant's)."""

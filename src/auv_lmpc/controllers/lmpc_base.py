@@ -358,9 +358,8 @@ class LMPCBase:
         self._u0 = slice(int(self.ocp._u_index[0][0]), int(self.ocp._u_index[0][-1]) + 1)
         self._w: np.ndarray | None = None
         self._T_prev = np.zeros(params.n_thrusters)
-        self.last_prediction: Prediction | None = None
-        """The horizon predicted at the last solve (``None`` before it, or if the solver
-        returned no answer)."""
+        self._last: tuple[StepProblem, np.ndarray | None, StepStatus] | None = None
+        self._last_prediction: Prediction | None = None
 
     # ------------------------------------------------------------------ interface
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
@@ -370,6 +369,20 @@ class LMPCBase:
         self.last_prediction = None
         self._disturbance = np.zeros(N_DISTURBANCE)
         self._forget()
+
+    @property
+    def last_prediction(self) -> Prediction | None:
+        """The horizon predicted at the last solve (``None`` before it, or if the solver
+        returned no answer); built from the last step's answer when first read (a closed
+        loop that never reads it does not pay for it)."""
+        if self._last is not None:
+            self._last_prediction = self._prediction(*self._last)
+            self._last = None
+        return self._last_prediction
+
+    @last_prediction.setter
+    def last_prediction(self, value: Prediction | None) -> None:
+        self._last, self._last_prediction = None, value
 
     def set_disturbance(self, disturbance: np.ndarray) -> None:
         """The estimated ``[V_x, V_y, b_u, b_v, b_r]`` used from the next step on (ignored
@@ -453,7 +466,7 @@ class LMPCBase:
     ) -> ControlStep:
         """Check the answer, apply ``T_0`` or fall back to ``T_h``, and record the step."""
         T_apply, status = self.check(problem, outcome)
-        self.last_prediction = self._prediction(problem, outcome.w, status)
+        self._last = (problem, outcome.w, status)  # last_prediction, built when read
         if status is StepStatus.OPTIMAL:
             self._w = outcome.w
         else:

@@ -28,7 +28,7 @@ Three layouts of the same QP (``docs/performance.md`` has the measurements):
 
 Each is built once into a single CasADi function ``w_new = iterate(w̄, p)`` (QP data,
 conic solve and the map back to the OCP's ``w``), so a real-time iteration costs one
-call from Python.
+call from Python (on bound buffers, :mod:`auv_lmpc.casadi_buffer`).
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.controllers.ocp import NX, TrackingOCP
 
 CONDENSED_SOLVERS = ("daqp", "qpoases")
@@ -189,10 +190,10 @@ class QPIteration:
     def _evaluate(self, w_bar: np.ndarray, p: np.ndarray, shifted: bool) -> Any:
         """One QP iteration (may raise whatever CasADi or the conic raises)."""
         if self._split is None:
-            fun = self._iterate_shifted if shifted else self.iterate
+            fun = self._calls[1] if shifted else self._calls[0]
             if fun is None:
                 raise ValueError("shifted=True needs the shift function at construction")
-            w = fun(w_bar, p)
+            w = fun(w_bar, p)[0]
         else:
             data, conic, build_w = self._split
             if shifted:
@@ -258,6 +259,11 @@ class QPIteration:
             self._iterate_shifted = ca.Function(
                 f"iterate_shifted_{tag}", [wb, pp], [graph(shift(wb, *ocp.shift_arguments(pp)))]
             )
+        # Evaluated on bound buffers: no conversion per call (same code, same bits).
+        self._calls = (
+            BufferedFunction(self.iterate),
+            None if self._iterate_shifted is None else BufferedFunction(self._iterate_shifted),
+        )
 
 
 class CondensedQP(QPIteration):
