@@ -333,6 +333,18 @@ def test_bench_loop_splits_the_wall_time_and_checks_the_targets() -> None:
     assert checked["rti_rk4_steps_per_s"]["met"] is (timing.steps_per_s >= 3000.0)
 
 
+def test_bench_scaling_times_one_campaign_in_process_and_on_the_workers(cluster_client) -> None:
+    from auv_lmpc.campaign.bench import SCALING_CAMPAIGN, time_scaling
+
+    spec = {**SCALING_CAMPAIGN, "samples": 3, "duration": 0.6}
+    out = time_scaling(CampaignConfig.model_validate(spec), cluster_client)
+    assert (out["runs"], out["workers"], out["duration_s"]) == (3, 2, 0.6)
+    ratio = out["workers_2_runs_per_s"] / out["workers_1_runs_per_s"]
+    assert out["speed_up"] == pytest.approx(ratio) and out["speed_up"] > 0
+    assert 0 < out["worker_busy_fraction"] <= 1
+    assert min(out["workers_1_run_wall_s"], out["workers_2_run_wall_s"]) > 0
+
+
 KILL = """
 name = "kill"
 base = "case1"

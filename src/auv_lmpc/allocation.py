@@ -55,6 +55,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from itertools import product
+from typing import Any
 
 import numpy as np
 from scipy.optimize import lsq_linear
@@ -111,6 +112,7 @@ class ThrustAllocator:
         self.B_pinv = B.T @ np.linalg.inv(B @ B.T)
         self.null = Vt[rank:].T  # (n_T, n_T - 3), orthonormal columns
         self._facet_cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._patterns: _PatternTable | None = None
         self._aug = np.vstack([B, np.sqrt(_TIKHONOV) * S[0] * np.eye(B.shape[1])])
         self.tikhonov = _TIKHONOV * float(S[0]) ** 2
         """Weight of ``||T||^2`` in the unattainable case."""
@@ -177,60 +179,15 @@ class ThrustAllocator:
         candidate of smallest cost wins (the first on a tie). Every sum runs over the
         indices in increasing order, so the generated C gives the same bits. ``None`` if
         no pattern passes.
+
+        All ``3^n`` patterns are evaluated at once, one NumPy operation per scalar
+        operation of that description (elementwise IEEE arithmetic: the same bits as the
+        scalar loop); the Cholesky factor of each free set depends only on ``B`` and is
+        computed once per allocator.
         """
-        B, lam = self._rows, self.tikhonov
-        t = tau.tolist()
-        low, high = lo.tolist(), hi.tolist()
-        n, m = len(low), len(t)
-        gtol = KKT_TOL * (1.0 + math.sqrt(dot(tau, tau)))
-        best: list[float] | None = None
-        best_cost = math.inf
-        for pattern in product((0, 1, 2), repeat=n):
-            T = [low[i] if c == 1 else high[i] if c == 2 else 0.0 for i, c in enumerate(pattern)]
-            free = [i for i in range(n) if pattern[i] == 0]
-            if free:
-                r = list(t)
-                for i in range(n):
-                    if pattern[i] != 0:
-                        for j in range(m):
-                            r[j] = r[j] - B[j][i] * T[i]
-                x = _cholesky_solve(
-                    [[_col_dot(B, a, b, m) + (lam if a == b else 0.0) for b in free] for a in free],
-                    [_col_rhs(B, a, r, m) for a in free],
-                )
-                if x is None:
-                    continue
-                for a, v in zip(free, x, strict=True):
-                    T[a] = v
-                if any(T[a] < low[a] - BOX_TOL or T[a] > high[a] + BOX_TOL for a in free):
-                    continue
-            res = [-t[j] for j in range(m)]
-            for j in range(m):
-                acc = 0.0
-                for i in range(n):
-                    acc = acc + B[j][i] * T[i]
-                res[j] = acc - t[j]
-            ok = True
-            for i in range(n):
-                if pattern[i] == 0:
-                    continue
-                g = 0.0
-                for j in range(m):
-                    g = g + B[j][i] * res[j]
-                g = g + lam * T[i]
-                if (pattern[i] == 1 and g < -gtol) or (pattern[i] == 2 and g > gtol):
-                    ok = False
-                    break
-            if not ok:
-                continue
-            cost = 0.0
-            for j in range(m):
-                cost = cost + res[j] * res[j]
-            for i in range(n):
-                cost = cost + lam * T[i] * T[i]
-            if cost < best_cost:
-                best, best_cost = T, cost
-        return None if best is None else np.array(best)
+        if self._patterns is None:
+            self._patterns = _PatternTable(self._rows, self.tikhonov)
+        return self._patterns.best(tau, lo, hi)
 
     def _on_null_line(self, T0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
         """``T0 + a* n`` with the admissible ``a`` of smallest magnitude, or ``None`` if no
@@ -266,18 +223,10 @@ def _col_dot(B: list[list[float]], a: int, b: int, m: int) -> float:
     return acc
 
 
-def _col_rhs(B: list[list[float]], a: int, r: list[float], m: int) -> float:
-    """``(B^T r)_a``, summed over the rows in order."""
-    acc = 0.0
-    for j in range(m):
-        acc = acc + B[j][a] * r[j]
-    return acc
-
-
-def _cholesky_solve(G: list[list[float]], h: list[float]) -> list[float] | None:
-    """``G x = h`` for a small symmetric positive definite ``G`` (``None`` if it is not),
-    by Cholesky with sums in a fixed order."""
-    k = len(h)
+def _cholesky_factor(G: list[list[float]]) -> list[list[float]] | None:
+    """The lower Cholesky factor of a small symmetric ``G`` (``None`` if it is not positive
+    definite), with sums in a fixed order."""
+    k = len(G)
     L = [[0.0] * k for _ in range(k)]
     for i in range(k):
         for j in range(i + 1):
@@ -290,19 +239,107 @@ def _cholesky_solve(G: list[list[float]], h: list[float]) -> list[float] | None:
                 L[i][i] = math.sqrt(s)
             else:
                 L[i][j] = s / L[j][j]
-    y = [0.0] * k
-    for i in range(k):
-        s = h[i]
-        for q in range(i):
-            s = s - L[i][q] * y[q]
-        y[i] = s / L[i][i]
-    x = [0.0] * k
-    for i in range(k - 1, -1, -1):
-        s = y[i]
-        for q in range(i + 1, k):
-            s = s - L[q][i] * x[q]
-        x[i] = s / L[i][i]
-    return x
+    return L
+
+
+class _PatternTable:
+    """The active-set patterns of :meth:`ThrustAllocator._enumerate`, grouped by their
+    number of free thrusters, with each free set's Cholesky factor (computed once)."""
+
+    def __init__(self, B: list[list[float]], lam: float) -> None:
+        self.B, self.lam = B, lam
+        self.m, self.n = m, n = len(B), len(B[0])
+        P = np.array(list(product((0, 1, 2), repeat=n)), dtype=np.int8)
+        self.size = P.shape[0]
+        self.at_lo = [P[:, i] == 1 for i in range(n)]
+        self.at_hi = [P[:, i] == 2 for i in range(n)]
+        self.bound = [P[:, i] != 0 for i in range(n)]
+        # per number k of free thrusters: the patterns' rows, their free thrusters (in
+        # increasing order), whether the free set's Gram matrix is positive definite,
+        # its factor entries L[i][q] and the rows B[j][free_a], one array over the patterns
+        self.groups: list[tuple[np.ndarray, list[np.ndarray], np.ndarray, Any, Any]] = []
+        factors: dict[tuple[int, ...], list[list[float]] | None] = {}
+        for k in range(1, n + 1):
+            rows = np.flatnonzero((P == 0).sum(axis=1) == k)
+            free = [tuple(np.flatnonzero(P[r] == 0).tolist()) for r in rows]
+            for f in free:
+                if f not in factors:
+                    factors[f] = _cholesky_factor(
+                        [[_col_dot(B, a, b, m) + (lam if a == b else 0.0) for b in f] for a in f]
+                    )
+            ok = np.array([factors[f] is not None for f in free])
+            L = np.array([factors[f] or [[1.0] * k] * k for f in free])  # (R, k, k)
+            F = np.array(free, dtype=int).reshape(len(free), k)
+            L_entries = {(i, q): L[:, i, q].copy() for i in range(k) for q in range(k)}
+            B_free = [[np.array([B[j][i] for i in F[:, a]]) for j in range(m)] for a in range(k)]
+            self.groups.append((rows, [F[:, a].copy() for a in range(k)], ok, L_entries, B_free))
+
+    def best(self, tau: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+        """The winning pattern's thrust (see :meth:`ThrustAllocator._enumerate`)."""
+        B, lam, m, n, size = self.B, self.lam, self.m, self.n, self.size
+        t = tau.tolist()
+        gtol = KKT_TOL * (1.0 + math.sqrt(dot(tau, tau)))
+        low, high = lo.tolist(), hi.tolist()
+        T = [
+            np.where(self.at_lo[i], low[i], np.where(self.at_hi[i], high[i], 0.0)) for i in range(n)
+        ]
+        r = [np.full(size, t[j]) for j in range(m)]
+        for i in range(n):
+            for j in range(m):
+                r[j] = np.where(self.bound[i], r[j] - B[j][i] * T[i], r[j])
+        valid = np.ones(size, dtype=bool)
+        lo_tol, hi_tol = lo - BOX_TOL, hi + BOX_TOL
+        for rows, F, ok, L, B_free in self.groups:
+            k = len(F)
+            rr = [r[j][rows] for j in range(m)]
+            h = []
+            for a in range(k):
+                acc = np.zeros(rows.size)
+                for j in range(m):
+                    acc = acc + B_free[a][j] * rr[j]
+                h.append(acc)
+            y: list[np.ndarray] = []
+            for i in range(k):
+                s = h[i]
+                for q in range(i):
+                    s = s - L[i, q] * y[q]
+                y.append(s / L[i, i])
+            x: list[np.ndarray] = [y[0]] * k
+            for i in range(k - 1, -1, -1):
+                s = y[i]
+                for q in range(i + 1, k):
+                    s = s - L[q, i] * x[q]
+                x[i] = s / L[i, i]
+            inside = ok.copy()
+            for a in range(k):
+                inside &= (x[a] >= lo_tol[F[a]]) & (x[a] <= hi_tol[F[a]])
+                for i in range(n):
+                    hit = F[a] == i
+                    if hit.any():
+                        T[i][rows[hit]] = x[a][hit]
+            valid[rows] = inside
+        res = []
+        for j in range(m):
+            acc = np.zeros(size)
+            for i in range(n):
+                acc = acc + B[j][i] * T[i]
+            res.append(acc - t[j])
+        for i in range(n):
+            g = np.zeros(size)
+            for j in range(m):
+                g = g + B[j][i] * res[j]
+            g = g + lam * T[i]
+            valid &= ~((self.at_lo[i] & (g < -gtol)) | (self.at_hi[i] & (g > gtol)))
+        cost = np.zeros(size)
+        for j in range(m):
+            cost = cost + res[j] * res[j]
+        for i in range(n):
+            cost = cost + lam * T[i] * T[i]
+        cost = np.where(valid & (cost < math.inf), cost, math.inf)
+        best = int(np.argmin(cost))  # the first of the smallest, as the scalar loop's "<"
+        if not cost[best] < math.inf:
+            return None
+        return np.array([T[i][best] for i in range(n)])
 
 
 __all__ = ["ATTAIN_TOL", "ENUMERATED_THRUSTERS", "Allocation", "ThrustAllocator"]

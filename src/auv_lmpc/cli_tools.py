@@ -149,10 +149,11 @@ def _bench_campaign(json_file: Path | None) -> None:
     import json
 
     from auv_lmpc.campaign.bench import run_campaign_bench
+    from auv_lmpc.output_folder import write_file_atomic
 
     if json_file is not None:
         check_output_path(json_file, "--json", is_file=True)
-    with console.status("timing closed loops and a 1- and 2-worker campaign ..."):
+    with console.status("timing closed loops and two campaigns on 1 and 2 workers ..."):
         report = run_campaign_bench()
     table = Table(title="case1: one full closed loop per worker", header_style="bold")
     for head in ("solver", "plant", "steps/s", "controller", "plant share", "bookkeeping"):
@@ -168,6 +169,7 @@ def _bench_campaign(json_file: Path | None) -> None:
         )
     console.print(table)
     sc = report["scaling"]
+    short, rep = sc["short"], sc["representative"]
     m = report["machine"]
     ratio = report["rti_c_over_rti"]
     targets = report["targets"]
@@ -179,12 +181,20 @@ def _bench_campaign(json_file: Path | None) -> None:
             if ratio is not None
             else f"rti-c: {report['rti_c']}\n"
         )
-        + f"campaign of {sc['samples']} LMPC runs: {sc['workers_1_runs_per_s']:.2f} runs/s with"
-        f" --workers 1, {sc['workers_2_runs_per_s']:.2f} runs/s with --workers 2"
-        f" ({sc['speed_up']:.2f}x; cluster start {sc['cluster_start_s']:.1f} s, not counted)\n"
+        + "".join(
+            f"campaign {c['name']} ({c['runs']} runs of {c['duration_s']:g} s):"
+            f" {c['workers_1_runs_per_s']:.2f} runs/s with --workers 1,"
+            f" {c['workers_2_runs_per_s']:.2f} runs/s with --workers 2 ({c['speed_up']:.2f}x;"
+            f" mean run {c['workers_1_run_wall_s'] * 1e3:.0f} /"
+            f" {c['workers_2_run_wall_s'] * 1e3:.0f} ms,"
+            f" workers busy {c['worker_busy_fraction']:.0%})\n"
+            for c in (short, rep)
+        )
+        + f"cluster start {sc['cluster_start_s']:.1f} s (worker imports included), not counted\n"
         f"target: rti steps/s per worker (rk4) {steps['value']:.0f} >= {steps['target']:.0f}:"
         f" {'met' if steps['met'] else 'NOT met'}\n"
-        f"target: --workers 2 / --workers 1 {speed['value']:.2f}x >= {speed['target']:.1f}x:"
+        f"target: --workers 2 / --workers 1 ({rep['name']}) {speed['value']:.2f}x >="
+        f" {speed['target']:.1f}x:"
         f" {'met' if speed['met'] else 'NOT met'}\n"
         f"machine: {m['cpu']} ({m['nproc']} cores, load {m['load_average_1min']:.1f}"
         " when it ended; the targets need idle cores), casadi "
@@ -193,7 +203,7 @@ def _bench_campaign(json_file: Path | None) -> None:
     )
     if json_file is not None:
         with writing(json_file, "--json"):
-            json_file.write_text(json.dumps(report, indent=2) + "\n")
+            write_file_atomic(json_file, json.dumps(report, indent=2) + "\n")
         console.print(f"results written to [bold]{json_file}[/bold]")
 
 

@@ -7,6 +7,7 @@ an underactuated one and names the controller that works.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -362,6 +363,47 @@ def check_reference(
             params, limits, ref, t_end=scenario.duration, period=period, disturbances=disturbances
         )
     return tuple(reports)
+
+
+def reports_key(scenario: Scenario) -> str:
+    """Everything :func:`check_reference` reads from ``scenario``, as one string: two
+    scenarios with the same key get the same reports (a campaign checks the reference once
+    per key, e.g. once for the paired controllers of a draw that share their limits).
+
+    Examples
+    --------
+    >>> from auv_lmpc.compare import controller_variant
+    >>> from auv_lmpc.scenario import load_scenario
+    >>> lmpc = load_scenario("case1")
+    >>> pid = controller_variant(lmpc, "pid")  # as a campaign pairs its controllers
+    >>> moved = lmpc.replace(**{"initial_state.eta": [1.0, 0.0, 0.0]})
+    >>> reports_key(lmpc) == reports_key(moved), reports_key(lmpc) == reports_key(pid)
+    (True, True)
+    >>> reports_key(lmpc) == reports_key(lmpc.replace(**{"plant.current": [0.1, 0.0]}))
+    False
+    """
+
+    def box(limits: InputLimits) -> list[list[float]]:
+        return [limits.lower.tolist(), limits.magnitude.tolist(), limits.step.tolist()]
+
+    controller = scenario.controller
+    command_limits = getattr(controller, "command_limits", None)
+    inner = getattr(controller, "inner", None)
+    data: dict[str, object] = {
+        "reference": scenario.reference.model_dump(mode="json"),
+        "base_dir": None if scenario.base_dir is None else str(scenario.base_dir),
+        "duration": scenario.duration,
+        "sampling_period": controller.sampling_period,
+        "command_limits": box(command_limits()) if callable(command_limits) else None,
+        "kinematic": scenario.is_kinematic,
+    }
+    if not scenario.is_kinematic:
+        data["vehicle"] = scenario.vehicle_params.model_dump(mode="json")
+        data["current"] = scenario.plant.current
+        data["tau_ext"] = scenario.plant.tau_ext
+        data["limits"] = box(scenario.controller_limits())
+        data["inner_steps"] = None if inner is None else inner.inner_steps
+    return json.dumps(data, sort_keys=True)
 
 
 def feasibility_summary(reports: tuple[FeasibilityReport, ...]) -> dict[str, object]:

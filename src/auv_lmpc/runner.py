@@ -12,7 +12,12 @@ import numpy as np
 
 from auv_lmpc.controllers.base import Controller
 from auv_lmpc.estimation.metrics import estimation_metrics
-from auv_lmpc.feasibility import InfeasibleReferenceError, check_reference, feasibility_summary
+from auv_lmpc.feasibility import (
+    FeasibilityReport,
+    InfeasibleReferenceError,
+    check_reference,
+    feasibility_summary,
+)
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.output_folder import OutputFolder
 from auv_lmpc.plots import FIGURE_KINDS, figure_kinds, make_figure, save_figure
@@ -40,6 +45,7 @@ def run_scenario(
     on_step: Callable[[int, int], None] | None = None,
     allow_infeasible_reference: bool = False,
     built: tuple[Reference, Controller] | None = None,
+    reports: tuple[FeasibilityReport, ...] | None = None,
 ) -> RunOutput:
     """Simulate ``scenario`` and compute its metrics (no files written).
 
@@ -47,7 +53,10 @@ def run_scenario(
     (:func:`~auv_lmpc.feasibility.check_reference`); ``metrics.json`` records the peak
     demand as a fraction of the limits. ``built`` passes a reference and controller
     already built for this scenario's ``[reference]`` and ``[controller]`` (campaigns
-    reuse them; ``reset`` starts each run afresh), instead of building them here.
+    reuse them; ``reset`` starts each run afresh), instead of building them here;
+    ``reports`` the feasibility reports already computed for a scenario with the same
+    reference, duration, vehicle, controller and plant disturbances (instead of checking
+    again).
 
     Raises
     ------
@@ -56,7 +65,8 @@ def run_scenario(
         kept for feedback), unless ``allow_infeasible_reference``.
     """
     reference = scenario.build_reference() if built is None else built[0]
-    reports = check_reference(scenario, reference)
+    if reports is None:
+        reports = check_reference(scenario, reference)
     bad = [r for r in reports if not r.feasible]
     if bad and not allow_infeasible_reference:
         raise InfeasibleReferenceError(bad[0].message())

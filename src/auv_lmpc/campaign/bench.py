@@ -33,8 +33,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from auv_lmpc import plant as plant_mod
 from auv_lmpc.bench import TimedController
-from auv_lmpc.campaign.config import CampaignConfig
+from auv_lmpc.campaign import tasks as tasks_mod
+from auv_lmpc.campaign.config import CampaignConfig, load_campaign
 from auv_lmpc.campaign.engine import dask_client, run_campaign
 from auv_lmpc.codegen.build import find_compiler
 from auv_lmpc.plant import DynamicPlant, PlantIntegrator
@@ -162,22 +164,69 @@ SCALING_CAMPAIGN = {
     "set": {"controller.solver": "rti"},
     "vary": {"initial_state.eta": {"offset": [[-0.5, 0.5], [-0.5, 0.5], [-0.5, 0.5]]}},
 }
+"""The short scaling campaign: LMPC/RTI runs of 10 s on ``case1`` from random offsets
+(each run takes a few hundredths of a second: fixed costs weigh in)."""
+REPRESENTATIVE_SAMPLES = 100
+"""Draws of the representative scaling campaign (``case1-robustness`` cut to this many
+draws: 4 paired controllers, 20 s runs, currents and model mismatch varied per draw)."""
 
 
-def time_scaling(samples: int = 40, workers: int = 2) -> dict[str, Any]:
-    """Runs per second of one campaign in-process and on ``workers`` local processes."""
-    config = CampaignConfig.model_validate({**SCALING_CAMPAIGN, "samples": samples})
-    out: dict[str, Any] = {"samples": samples, "workers": workers}
+def representative_campaign(samples: int = REPRESENTATIVE_SAMPLES) -> CampaignConfig:
+    """The built-in ``case1-robustness`` campaign with ``samples`` draws."""
+    return load_campaign("case1-robustness").model_copy(update={"samples": samples})
+
+
+def _clear_worker_caches() -> None:
+    """Forget the controllers, feasibility reports and RK4 functions this process built
+    (so that a timed in-process campaign builds them as a fresh worker does)."""
+    tasks_mod._BUILT.clear()
+    tasks_mod._REPORTS.clear()
+    plant_mod._RK4_HOLDS.clear()
+
+
+def time_scaling(config: CampaignConfig, client: Any) -> dict[str, Any]:
+    """Runs per second of ``config`` in-process and on ``client``'s workers.
+
+    Both runs build their controllers (each worker its own) but compile nothing: an
+    untimed in-process run of the same campaign cut to 0.4 s first fills the compiled-code
+    cache, then this process's built controllers are forgotten. Also reported: each mode's
+    mean run wall time (``run_wall_s``; longer with two workers if they slow each other
+    down) and, with workers, the fraction of ``workers x wall time`` spent inside runs
+    (``worker_busy_fraction``; the rest is scheduling, transfer and fixed costs).
+    """
+    workers = len(client.scheduler_info()["workers"])
+    out: dict[str, Any] = {"name": config.name, "runs": 0, "workers": workers}
     with tempfile.TemporaryDirectory() as tmp:
+        warm = config.model_copy(update={"duration": 0.4})
+        run_campaign(warm, Path(tmp) / "warm", workers=1)
+        _clear_worker_caches()
         single = run_campaign(config, Path(tmp) / "w1", workers=1)
-        out["workers_1_runs_per_s"] = samples / single.wall_time_s
-        tic = time.perf_counter()
-        with dask_client(workers, None) as client:
-            out["cluster_start_s"] = time.perf_counter() - tic
-            multi = run_campaign(config, Path(tmp) / "wn", client=client)
-        out[f"workers_{workers}_runs_per_s"] = samples / multi.wall_time_s
+        multi = run_campaign(config, Path(tmp) / "wn", client=client)
+    runs = len(single.table)
+    out["runs"] = runs
+    out["duration_s"] = float(config.duration or 0.0)
+    out["workers_1_runs_per_s"] = runs / single.wall_time_s
+    out[f"workers_{workers}_runs_per_s"] = runs / multi.wall_time_s
     out["speed_up"] = out[f"workers_{workers}_runs_per_s"] / out["workers_1_runs_per_s"]
+    out["workers_1_run_wall_s"] = float(single.table["wall_time_s"].mean())
+    out[f"workers_{workers}_run_wall_s"] = float(multi.table["wall_time_s"].mean())
+    busy = float(multi.table["wall_time_s"].sum()) / (workers * multi.wall_time_s)
+    out["worker_busy_fraction"] = busy
     return out
+
+
+def time_scalings(
+    workers: int = 2, representative_samples: int = REPRESENTATIVE_SAMPLES
+) -> dict[str, Any]:
+    """:func:`time_scaling` of the short and the representative campaign on one local
+    cluster of ``workers`` processes (its start-up, worker imports included, timed apart)."""
+    tic = time.perf_counter()
+    with dask_client(workers, None) as client:
+        start = time.perf_counter() - tic
+        short_config = CampaignConfig.model_validate({**SCALING_CAMPAIGN, "samples": 40})
+        short = time_scaling(short_config, client)
+        representative = time_scaling(representative_campaign(representative_samples), client)
+    return {"cluster_start_s": start, "short": short, "representative": representative}
 
 
 def machine() -> dict[str, Any]:
@@ -208,13 +257,16 @@ def targets(rti_steps_per_s: float, speed_up: float) -> dict[str, dict[str, Any]
     }
 
 
-def run_campaign_bench(*, samples: int = 40, workers: int = 2) -> dict[str, Any]:
-    """Both measurements and the targets, as a JSON-ready dict."""
+def run_campaign_bench(
+    *, workers: int = 2, representative_samples: int = REPRESENTATIVE_SAMPLES
+) -> dict[str, Any]:
+    """Both measurements and the targets, as a JSON-ready dict (the speed-up target is
+    checked on the representative campaign; the short one's is reported beside it)."""
     loops = time_loop()
     by = {(t.solver, t.integrator): t for t in loops}
     rti = by[("rti", "rk4")]
     compiled = by.get(("rti-c", "rk4"))
-    scaling = time_scaling(samples, workers)
+    scaling = time_scalings(workers, representative_samples)
     return {
         "loop": [
             {
@@ -231,17 +283,21 @@ def run_campaign_bench(*, samples: int = 40, workers: int = 2) -> dict[str, Any]
         "rti_c_over_rti": None if compiled is None else compiled.steps_per_s / rti.steps_per_s,
         "rti_c": "timed" if compiled is not None else "skipped: no C compiler (set CC)",
         "scaling": scaling,
-        "targets": targets(rti.steps_per_s, scaling["speed_up"]),
+        "targets": targets(rti.steps_per_s, scaling["representative"]["speed_up"]),
         "machine": machine(),
     }
 
 
 __all__ = [
     "LOOPS",
+    "REPRESENTATIVE_SAMPLES",
+    "SCALING_CAMPAIGN",
     "TARGETS",
     "LoopTiming",
+    "representative_campaign",
     "run_campaign_bench",
     "targets",
     "time_loop",
     "time_scaling",
+    "time_scalings",
 ]

@@ -160,10 +160,18 @@ def default_chunk_size(n_tasks: int, n_workers: int) -> int:
     return max(1, min(MAX_CHUNK, math.ceil(n_tasks / (8 * max(n_workers, 1)))))
 
 
+def _warm_up_worker() -> None:
+    """Import what a chunk needs (CasADi, the controllers, the simulator) on a worker, so
+    that the first chunk does not pay for it."""
+    import auv_lmpc.campaign.tasks  # noqa: F401
+
+
 @contextmanager
 def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     """A Dask client on ``scheduler``, or on a fresh local cluster of ``workers``
-    single-threaded processes bound to 127.0.0.1 (closed on exit, even on error)."""
+    single-threaded processes bound to 127.0.0.1 (closed on exit, even on error). The
+    workers present have imported the campaign's code when it is yielded (their start-up,
+    not the first chunk's; workers that join later import it with their first chunk)."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -175,6 +183,7 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
                 "`dask scheduler` or check the address"
             ) from None
         try:
+            client.run(_warm_up_worker)
             yield client
         finally:
             client.close()
@@ -191,6 +200,7 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     )
     client = Client(cluster)
     try:
+        client.run(_warm_up_worker)
         yield client
     finally:
         client.close()

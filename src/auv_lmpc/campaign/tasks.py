@@ -12,7 +12,9 @@ one short run, so each worker process keeps the controllers it built, keyed by t
 configuration (``[controller]``, ``[reference]``, ``[vehicle]``, ``duration``), and
 reuses them: :func:`~auv_lmpc.simulation.simulate` calls ``reset`` before every run,
 which forgets every warm start, so a reused controller gives the same run, bit for bit,
-as a fresh one (``tests/campaign_test.py``).
+as a fresh one (``tests/campaign_test.py``). The reference's feasibility reports are kept
+the same way, keyed by what they depend on (:func:`~auv_lmpc.feasibility.reports_key`),
+and the RK4 plant's traced function by its plant configuration (:mod:`auv_lmpc.plant`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from collections import OrderedDict
 from typing import Any
 
 from auv_lmpc.controllers.base import Controller
+from auv_lmpc.feasibility import FeasibilityReport, check_reference, reports_key
 from auv_lmpc.reference import Reference
 from auv_lmpc.runner import run_scenario
 from auv_lmpc.scenario import Scenario
@@ -34,6 +37,7 @@ TIMING_COLUMNS = ("wall_time_s", "solve_time_median_s", "solve_time_p95_s", "sol
 """Columns that hold wall-clock times (they differ between otherwise identical runs)."""
 
 _BUILT: OrderedDict[str, tuple[Reference, Controller]] = OrderedDict()
+_REPORTS: OrderedDict[str, tuple[FeasibilityReport, ...]] = OrderedDict()
 
 
 def configuration_key(scenario: dict[str, Any]) -> str:
@@ -41,6 +45,16 @@ def configuration_key(scenario: dict[str, Any]) -> str:
     and duration."""
     keys = ("controller", "reference", "vehicle", "duration")
     return json.dumps({k: scenario.get(k) for k in keys}, sort_keys=True)
+
+
+def _reports(scenario: Scenario, key: str, reference: Reference) -> tuple[FeasibilityReport, ...]:
+    if key in _REPORTS:
+        _REPORTS.move_to_end(key)
+        return _REPORTS[key]
+    reports = _REPORTS[key] = check_reference(scenario, reference)
+    while len(_REPORTS) > CACHE_SIZE:
+        _REPORTS.popitem(last=False)
+    return reports
 
 
 def _built(scenario: Scenario, key: str) -> tuple[Reference, Controller]:
@@ -74,7 +88,10 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     try:
         scenario = Scenario.model_validate(task["scenario"])
         built = _built(scenario, configuration_key(task["scenario"]))
-        output = run_scenario(scenario, built=built, allow_infeasible_reference=allow)
+        reports = _reports(scenario, reports_key(scenario), built[0])
+        output = run_scenario(
+            scenario, built=built, reports=reports, allow_infeasible_reference=allow
+        )
         metrics = dict(output.metrics)
         metrics.pop("controller", None)
         metrics.pop("scenario", None)
@@ -93,4 +110,10 @@ def run_chunk(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [run_task(task) for task in tasks]
 
 
-__all__ = ["CACHE_SIZE", "TIMING_COLUMNS", "configuration_key", "run_chunk", "run_task"]
+__all__ = [
+    "CACHE_SIZE",
+    "TIMING_COLUMNS",
+    "configuration_key",
+    "run_chunk",
+    "run_task",
+]
