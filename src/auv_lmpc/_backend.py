@@ -65,6 +65,11 @@ def components(x: Any, n: int) -> list[Any]:
     return [arr[i] for i in range(n)]
 
 
+SMALL = 64
+"""Up to this many entries :func:`matvec` sums on Python floats (the same bits, faster for
+the 3 x 4 and 4 x 3 products of a control step)."""
+
+
 def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``M @ v`` summed column by column in a fixed order, without BLAS.
 
@@ -79,6 +84,17 @@ def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     """
     M = np.asarray(M, dtype=float)
     v = np.asarray(v, dtype=float)
+    if M.size <= SMALL:
+        # The same products and sums in the same order on Python floats (IEEE doubles, as
+        # NumPy's elementwise operations): the same bits, without a NumPy call per column.
+        x = v.tolist()
+        rows = []
+        for row in M.tolist():
+            acc = row[0] * x[0]
+            for j in range(1, len(x)):
+                acc = acc + row[j] * x[j]
+            rows.append(acc)
+        return np.array(rows)
     out = M[:, 0] * v[0]
     for j in range(1, M.shape[1]):
         out = out + M[:, j] * v[j]

@@ -151,12 +151,15 @@ class ThrustAllocator:
         tau = np.asarray(tau, dtype=float)
         lo = np.asarray(lo, dtype=float)
         hi = np.asarray(hi, dtype=float)
-        if not np.all(np.isfinite(tau)):
+        if not all(math.isfinite(v) for v in tau.tolist()):
             T = np.clip(np.zeros_like(lo), lo, hi)
             return Allocation(T, False, float("inf"), False)
         T0 = matvec(self.B_pinv, tau)  # fixed order: the generated C gives the same bits
-        if np.all(lo - BOX_TOL <= T0) and np.all(hi + BOX_TOL >= T0):
-            return self._result(np.clip(T0, lo, hi), tau, True)
+        # Case 1 on Python floats (a handful of thrusters: faster than NumPy calls; the
+        # same comparisons and the same clip, min(max(T0, lo), hi), as np.clip).
+        box = list(zip(T0.tolist(), lo.tolist(), hi.tolist(), strict=True))
+        if all(l_i - BOX_TOL <= v <= h_i + BOX_TOL for v, l_i, h_i in box):
+            return self._result(np.array([min(max(v, l_i), h_i) for v, l_i, h_i in box]), tau, True)
         T = self._on_null_line(T0, lo, hi)
         if T is None:
             if lo.size <= ENUMERATED_THRUSTERS:

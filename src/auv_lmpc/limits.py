@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -128,6 +129,11 @@ class InputLimits:
         """Whether ``value`` satisfies both limits (with absolute tolerance ``tol``)."""
         value = np.asarray(value, dtype=float)
         lo, hi = self.box(previous)
+        if value.shape == lo.shape:  # on Python floats: the same comparisons, no NumPy calls
+            return all(
+                math.isfinite(v) and l_i - tol <= v <= h_i + tol
+                for v, l_i, h_i in zip(value.tolist(), lo.tolist(), hi.tolist(), strict=True)
+            )
         return bool(
             np.all(np.isfinite(value)) and np.all(value >= lo - tol) and np.all(value <= hi + tol)
         )

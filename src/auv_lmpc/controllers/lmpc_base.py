@@ -46,6 +46,7 @@ import numpy as np
 from auv_lmpc._backend import dot, matvec
 from auv_lmpc.allocation import ThrustAllocator
 from auv_lmpc.backstepping import BacksteppingLaw, BacksteppingOutput, lyapunov_value
+from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.controllers.base import ControlStep, Prediction, StepStatus
 from auv_lmpc.controllers.contraction import (
     CONTRACTION_FORMS,
@@ -199,19 +200,20 @@ def accept_or_fall_back(
     ...                     lim, np.array([1.0]), 0.0, **kw)[1].value
     'fallback-infeasible'
     """
-    if (
-        not solver_ok
-        or move is None
-        or np.shape(move) != np.shape(fallback)
-        or not np.all(np.isfinite(move))
-    ):
+    if not solver_ok or move is None or np.shape(move) != np.shape(fallback):
         return fallback, StepStatus.FALLBACK_SOLVER
-    # InputLimits.admissible and .project with the box computed once.
+    values = np.asarray(move, dtype=float).reshape(-1).tolist()
+    if not all(math.isfinite(v) for v in values):
+        return fallback, StepStatus.FALLBACK_SOLVER
+    # InputLimits.admissible and .project with the box computed once, on Python floats
+    # (the same comparisons and the same min(max(move, lo), hi) as NumPy's, elementwise).
     lo, hi = limits.box(previous)
-    ok_limits = bool(np.all(lo - limit_tol <= move) and np.all(hi + limit_tol >= move))
+    box = list(zip(values, lo.reshape(-1).tolist(), hi.reshape(-1).tolist(), strict=True))
+    ok_limits = all(l_i - limit_tol <= v <= h_i + limit_tol for v, l_i, h_i in box)
     ok_contraction = (not contraction) or dot(c, move) <= d + contraction_tol
     if ok_limits and ok_contraction:
-        return np.minimum(np.maximum(move, lo), hi), StepStatus.OPTIMAL
+        projected = np.array([min(max(v, l_i), h_i) for v, l_i, h_i in box])
+        return projected.reshape(np.shape(move)), StepStatus.OPTIMAL
     return fallback, StepStatus.FALLBACK_INFEASIBLE
 
 
@@ -354,6 +356,9 @@ class LMPCBase:
         self._cd = slice(end - params.n_thrusters - 1, end)
         self._window = ReferenceWindow(problem.reference, problem.sampling_period, problem.horizon)
         self._shift = self.ocp.shift_function()
+        # the predictor and the shift, called from Python on bound buffers
+        self._F_call = BufferedFunction(self.ocp.F)
+        self._shift_call = BufferedFunction(self._shift)
         self._B_T = np.ascontiguousarray(params.B.T)
         self._u0 = slice(int(self.ocp._u_index[0][0]), int(self.ocp._u_index[0][-1]) + 1)
         self._w: np.ndarray | None = None
@@ -568,7 +573,7 @@ class LMPCBase:
         """The shifted previous solution, or the auxiliary-law rollout if there is none."""
         if self._w is not None:
             args = self.ocp.shift_arguments(problem.p)
-            return self._shift(self._w, *args).full().reshape(-1)
+            return self._shift_call(self._w, *args)[0]
         return self.ocp.pack(*self.auxiliary_rollout(problem.state, problem.ref, problem.T_h))
 
     def auxiliary_rollout(
@@ -597,7 +602,7 @@ class LMPCBase:
                     box = self.limits.box(prev)
                     U[i] = self.allocator.allocate(aux.tau, *box).thrust
                 prev = U[i]
-                X[i + 1] = ocp.F(X[i], U[i], *theta).full().reshape(-1)
+                X[i + 1] = self._F_call(X[i], U[i], *theta)[0]
                 if not np.all(np.isfinite(X[i + 1])):
                     X[i + 1 :] = X[i]
                     U[i + 1 :] = U[i]

@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from auv_lmpc._backend import dot
+from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.controllers.transcription import MultipleShootingOCP
 
 ARMIJO = 1e-4
@@ -90,18 +91,21 @@ class L1MeritLineSearch:
         )
         self._terms = ca.Function("l1_merit", [w, p], [J, viol])
         self._with_gradient = ca.Function("l1_merit_grad", [w, p], [J, ca.gradient(J, w), viol])
+        # evaluated on bound buffers (no conversion per call; the same bits)
+        self._terms_call = BufferedFunction(self._terms)
+        self._gradient_call = BufferedFunction(self._with_gradient)
 
     def merit_terms(self, w: np.ndarray, p: np.ndarray) -> tuple[float, float]:
         """The cost ``J(w)`` and the ℓ1 constraint violation ``h(w)``."""
-        J, h = self._terms(w, p)
-        return float(J), float(h)
+        J, h = self._terms_call(w, p)
+        return float(J[0]), float(h[0])
 
     def step(self, w: np.ndarray, w_qp: np.ndarray, p: np.ndarray, mu: float) -> LineSearchStep:
         """Move from ``w`` towards the QP answer ``w_qp`` (module docstring)."""
         d = w_qp - w
-        J0, grad, h0 = self._with_gradient(w, p)
-        J0, h0 = float(J0), float(h0)
-        gd = dot(grad.full().reshape(-1), d)  # fixed order: the generated C gives the same bits
+        J0_, grad, h0_ = self._gradient_call(w, p)
+        J0, h0 = float(J0_[0]), float(h0_[0])
+        gd = dot(grad, d)  # fixed order: the generated C gives the same bits
         J_full, h_full = self.merit_terms(w_qp, p)
         dHd = max(0.0, 2.0 * (J_full - J0 - gd))
         if h0 > 0:
