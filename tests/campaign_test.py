@@ -327,7 +327,10 @@ def test_bench_loop_splits_the_wall_time_and_checks_the_targets() -> None:
     assert (timing.solver, timing.integrator, timing.steps) == ("rti", "rk4", 5)
     shares = timing.shares
     assert all(v >= 0 for v in shares.values()) and sum(shares.values()) == pytest.approx(1.0)
-    assert shares["controller"] > shares["bookkeeping"]
+    # what each part took (no comparison between them: that would be a timed test)
+    assert timing.controller_s > 0 and timing.plant_s > 0
+    assert timing.controller_s + timing.plant_s <= timing.wall_s
+    assert timing.cpu_s > 0 and timing.steps_per_cpu_s == timing.steps / timing.cpu_s
     checked = targets(timing.steps_per_s, 1.0)
     assert checked["speed_up"] == {"value": 1.0, "target": TARGETS["speed_up"], "met": False}
     assert checked["rti_rk4_steps_per_s"]["met"] is (timing.steps_per_s >= 3000.0)

@@ -156,13 +156,15 @@ def _bench_campaign(json_file: Path | None) -> None:
     with console.status("timing closed loops and two campaigns on 1 and 2 workers ..."):
         report = run_campaign_bench()
     table = Table(title="case1: one full closed loop per worker", header_style="bold")
-    for head in ("solver", "plant", "steps/s", "controller", "plant share", "bookkeeping"):
+    heads = ("solver", "plant", "steps/s", "steps/CPU-s", "controller", "plant share")
+    for head in (*heads, "bookkeeping"):
         table.add_column(head, justify="left" if head in ("solver", "plant") else "right")
     for row in report["loop"]:
         table.add_row(
             row["solver"],
             row["integrator"],
             f"{row['steps_per_s']:.0f}",
+            f"{row['steps_per_cpu_s']:.0f}",
             f"{row['share_controller']:.0%}",
             f"{row['share_plant']:.0%}",
             f"{row['share_bookkeeping']:.0%}",

@@ -58,11 +58,18 @@ class LoopTiming:
     wall_s: float
     controller_s: float
     plant_s: float
+    cpu_s: float = float("nan")
 
     @property
     def steps_per_s(self) -> float:
         """Closed-loop steps per second."""
         return self.steps / self.wall_s
+
+    @property
+    def steps_per_cpu_s(self) -> float:
+        """Closed-loop steps per second of the process's CPU time (on a loaded machine
+        closer to what an idle core gives than :attr:`steps_per_s`)."""
+        return self.steps / self.cpu_s
 
     @property
     def shares(self) -> dict[str, float]:
@@ -131,7 +138,7 @@ def time_loop(
         best: LoopTiming | None = None
         for _ in range(repeats + 1):  # the first run warms up (RK4 build, caches)
             plant = _TimedPlant(scenario.plant.build(scenario.vehicle_params))
-            tic = time.perf_counter()
+            tic, cpu = time.perf_counter(), time.process_time()
             result = simulate(
                 plant,
                 controller,
@@ -139,7 +146,7 @@ def time_loop(
                 state0=scenario.initial_state.state,
                 duration=scenario.duration if duration is None else duration,
             )
-            wall = time.perf_counter() - tic
+            wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
             timing = LoopTiming(
                 solver,
                 integrator,
@@ -147,6 +154,7 @@ def time_loop(
                 wall,
                 float(sum(controller.times)),
                 plant.total_s,
+                cpu,
             )
             if best is None or timing.wall_s < best.wall_s:
                 best = timing
@@ -275,6 +283,7 @@ def run_campaign_bench(
                 "steps": t.steps,
                 "wall_s": t.wall_s,
                 "steps_per_s": t.steps_per_s,
+                "steps_per_cpu_s": t.steps_per_cpu_s,
                 **{f"share_{k}": v for k, v in t.shares.items()},
             }
             for t in loops
