@@ -31,6 +31,7 @@ SMALL = CertifySettings(
     modes=("rti",),
     seed=1,
     certificate_seconds=2.0,
+    tube_boxes=0,
 )
 
 

@@ -9,7 +9,10 @@ For a dynamic-LMPC scenario it reports
   statements below use it, as before, and say so);
 * the rate part of [A3] on the certified set (:mod:`auv_lmpc.rate_bound`): a proven bound
   ``D`` on ``|d tau_h / dt|`` and the per-sample change it allows against the rate limit,
-  and per closed loop the steps where condition (R) held and ``tau_h`` was attained;
+  and per closed loop the steps where condition (R) held and ``tau_h`` was attained; and
+  the candidate-tube theorem (:mod:`auv_lmpc.rate_tube`): the widest proven tube per level
+  and sampling period, and closed loops with ``candidate_tube`` on against off (steps
+  where ``tau_h`` was not attained after entering the augmented set);
 * the continuous-time statement [T4]: decay rate ``gamma`` of (3.8), the time constant
   ``1 / gamma`` and the constant force disturbance the set ``{V <= rho}`` tolerates,
   ``gamma sqrt(2 rho min M_ii)`` (§9), against the largest force by which the scenario's
@@ -50,6 +53,7 @@ from auv_lmpc.guarantees import (
 from auv_lmpc.level_sets import ROAError, dynamic_lmpc_config, scenario_level_sets
 from auv_lmpc.one_step import OneStepMap, linearised_bound
 from auv_lmpc.rate_bound import count_rate_condition, rate_bound
+from auv_lmpc.rate_tube import TubeSettings, count_tube_steps, tube_certificate
 from auv_lmpc.roa import certificate_summary, check_certificate_budget, estimate_and_certify
 
 
@@ -71,6 +75,11 @@ class CertifySettings:
     certificate_seconds : budget of the certified level (``0``: not computed)
     certificate_tol : its target gap to the smallest counterexample
     certificate_boxes : its box budget
+    tube_boxes, tube_seconds : budget per bound of the candidate-tube theorem
+        (:func:`~auv_lmpc.rate_tube.tube_certificate`; ``tube_boxes = 0``: not computed)
+    tube : ``candidate_tube`` (N) of the closed loops run with the tube; ``None``: the
+        widest proven at the scenario's period, else a quarter of ``Delta T`` (then not
+        proven, and the report says so)
     """
 
     n_times: int = 24
@@ -86,6 +95,9 @@ class CertifySettings:
     certificate_seconds: float = 120.0
     certificate_tol: float = 0.02
     certificate_boxes: int = 60_000
+    tube_boxes: int = 20_000
+    tube_seconds: float = 20.0
+    tube: float | None = None
 
     def __post_init__(self) -> None:
         names = (
@@ -102,6 +114,10 @@ class CertifySettings:
             if getattr(self, name) < 1:
                 raise ROAError(f"--{name.replace('_', '-')} must be at least 1")
         check_certificate_budget(self)
+        if self.tube_boxes < 0 or not self.tube_seconds > 0:
+            raise ROAError("--tube-boxes must be >= 0 and --tube-seconds positive")
+        if self.tube is not None and not (np.isfinite(self.tube) and self.tube > 0):
+            raise ROAError(f"--tube must be a positive number of newtons, got {self.tube!r}")
 
 
 DELTA_SEARCH_EFFORT = {"n_times": 12, "n_points": 60, "n_sphere_times": 24, "n_radii": 16}
@@ -279,7 +295,23 @@ def certify_scenario(
         rate = rate_bound(
             sets, rho=certified.rho_cert, t_end=scenario.duration, sampling_period=delta
         )
+    tube = None
+    if certified is not None and certified.rho_cert > 0.0 and settings.tube_boxes > 0:
+        tube = tube_certificate(
+            sets,
+            rho_top=certified.rho_cert,
+            delta=delta,
+            rate_max=float(config.thrust_rate_max),
+            gamma=decay_rate(params, config.gains),
+            t_end=scenario.duration,
+            settings=TubeSettings(
+                screen_boxes=min(1500, settings.tube_boxes),
+                full_boxes=settings.tube_boxes,
+                full_seconds=settings.tube_seconds,
+            ),
+        )
     loops: dict[str, Any] = {}
+    results: dict[str, Any] = {}
     disturbance: tuple[float, float] | None = None
     for mode in settings.modes:
         for form in ("instantaneous", "sampled"):
@@ -289,6 +321,7 @@ def certify_scenario(
             out = run_scenario(sc)
             wall = time.perf_counter() - tic
             r, m = out.result, out.metrics
+            results[f"{mode}/{form}"] = out
             if disturbance is None:
                 disturbance = (disturbance_force(sc, r), disturbance_force(sc, r, rho))
             loops[f"{mode}/{form}"] = {
@@ -305,6 +338,7 @@ def certify_scenario(
                 if rate is None or certified is None
                 else count_rate_condition(r, sets, rate.D, certified.rho_cert, step_limit),
             }
+    tube_loops = _tube_loops(scenario, config, sets, settings, tube, results, certified, rho)
     cost = {
         mode: loops[f"{mode}/sampled"]["mean_solve_time_ms"]
         / loops[f"{mode}/instantaneous"]["mean_solve_time_ms"]
@@ -340,7 +374,11 @@ def certify_scenario(
             "note": "L is a sampled lower estimate, so the true largest delta is smaller",
         },
         "sampled_theorem_T5s": bound.as_dict(),
-        "rate_part_A3": None if rate is None else rate.as_dict(step_limit),
+        "rate_part_A3": {
+            **({} if rate is None else rate.as_dict(step_limit)),
+            "tube_theorem": tube,
+            "tube_closed_loop": tube_loops,
+        },
         "linearised_bound_H2": asdict(expansion),
         "closed_loop": loops,
         "solve_time_ratio_sampled_over_instantaneous": cost,
@@ -356,6 +394,60 @@ def certify_scenario(
     if delta_search:
         report["delta_search_T5s"] = delta_window(scenario, rho, settings)
     return report
+
+
+def _tube_loops(
+    scenario: Any,
+    config: Any,
+    sets: Any,
+    settings: CertifySettings,
+    tube: dict[str, Any] | None,
+    results: dict[str, Any],
+    certified: Any,
+    rho: float,
+) -> dict[str, Any]:
+    """Closed loops with ``candidate_tube`` on, in each mode and the scenario's contraction
+    form, against the same runs with it off (``results``, by ``"mode/form"``;
+    :func:`~auv_lmpc.rate_tube.count_tube_steps`)."""
+    from auv_lmpc.runner import run_scenario
+
+    step_limit = np.asarray(config.limits(sets.params).step, dtype=float)
+    proven = None if tube is None else tube["widest_proven_tube_at_scenario_delta_N"]
+    c = settings.tube if settings.tube is not None else proven
+    source = "given" if settings.tube is not None else "proven"
+    if c is None:
+        c, source = 0.25 * float(np.min(step_limit)), "Delta T / 4 (no proven tube)"
+    level = certified.rho_cert if certified is not None and certified.rho_cert > 0 else rho
+    out: dict[str, Any] = {
+        "candidate_tube_N": c,
+        "tube_source": source,
+        "tube_proven": bool(proven is not None and c <= proven),
+        "omega_level": level,
+        "omega_level_is": "certified" if level != rho else "sampled estimate",
+        "runs": {},
+    }
+    form = config.contraction
+    for mode in settings.modes:
+        update = {"contraction": form, "solver": mode}
+        off = results[f"{mode}/{form}"]
+        on = run_scenario(
+            scenario.model_copy(
+                update={"controller": config.model_copy(update={**update, "candidate_tube": c})}
+            )
+        )
+        out["runs"][f"{mode}/{form}"] = {
+            name: {
+                "iae_position_m_s": run.metrics.get("iae_position"),
+                "convergence_time_s": run.metrics.get("convergence_time_s"),
+                "fallback_count": run.metrics.get("fallback_count"),
+                "steps_tau_h_not_attained": None
+                if run.result.saturated is None
+                else int(np.nansum(run.result.saturated)),
+                **count_tube_steps(run.result, sets, rho=level, step_limit=step_limit),
+            }
+            for name, run in (("tube_off", off), ("tube_on", on))
+        }
+    return out
 
 
 __all__ = ["DELTA_SEARCH_EFFORT", "CertifySettings", "certify_scenario", "delta_window"]

@@ -7,7 +7,7 @@ Registered on :data:`auv_lmpc.cli.app` by :mod:`auv_lmpc.cli`.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.markup import escape
@@ -47,6 +47,20 @@ def certify(
             help="Also search sampling_period for the delta range on which [T5s] holds.",
         ),
     ] = False,
+    tube: Annotated[
+        float | None,
+        typer.Option(
+            "--tube",
+            help="candidate_tube (N) of the closed loops run with the tube; default: the"
+            " widest proven, else Delta T / 4 (then reported as not proven).",
+        ),
+    ] = None,
+    tube_boxes: Annotated[
+        int,
+        typer.Option(
+            "--tube-boxes", help="Box budget per bound of the candidate-tube theorem (0: skip)."
+        ),
+    ] = 20_000,
     overwrite: OverwriteOption = False,
 ) -> None:
     """Check the stability statements' hypotheses at the scenario's sampling period
@@ -59,6 +73,8 @@ def certify(
             seed=seed,
             certificate_seconds=certificate_seconds,
             certificate_boxes=certificate_boxes,
+            tube=tube,
+            tube_boxes=tube_boxes,
         )
         with console.status(f"{sc.name}: sampling the hypotheses, then two closed loops"):
             report = certify_scenario(sc, settings, delta_search=delta_search)
@@ -70,6 +86,7 @@ def certify(
     table.add_column("quantity")
     table.add_column("value", justify="right")
     cert = lv["certificate"]
+    rate = report["rate_part_A3"]
     rows = [
         ("rho certified (tau_h attainable; proof)", _fmt(lv["rho_certified"])),
         (
@@ -82,10 +99,11 @@ def certify(
         (
             "rate: candidate change per sample bound / rate limit",
             "—"
-            if report["rate_part_A3"] is None
-            else f"{_fmt(max(report['rate_part_A3']['candidate_change_per_sample_N']), ' N')}"
-            f" / {_fmt(max(report['rate_part_A3']['rate_limit_N']), ' N')}",
+            if "candidate_change_per_sample_N" not in rate
+            else f"{_fmt(max(rate['candidate_change_per_sample_N']), ' N')}"
+            f" / {_fmt(max(rate['rate_limit_N']), ' N')}",
         ),
+        *_tube_rows(rate),
         (
             "gamma, time constant",
             f"{_fmt(ct['gamma_per_s'], ' 1/s')}, {_fmt(ct['time_constant_s'], ' s')}",
@@ -144,3 +162,43 @@ def certify(
         table.add_row(name, value)
     console.print(table)
     written_to("outputs", out_dir)
+
+
+def _tube_rows(rate: dict[str, Any]) -> list[tuple[str, str]]:
+    """Table rows of the candidate-tube theorem and its closed loops."""
+    rows: list[tuple[str, str]] = []
+    theorem = rate.get("tube_theorem")
+    if theorem is None:
+        rows.append(("rate: tube theorem", "not computed (no certified level or --tube-boxes 0)"))
+    else:
+        widest = theorem["widest_proven_tube_at_scenario_delta_N"]
+        rows.append(
+            (
+                "rate: tube theorem closes at delta (proof)",
+                f"yes, c <= {_fmt(widest, ' N')}" if theorem["closes_at_scenario_delta"] else "no",
+            )
+        )
+        rows.append(
+            ("rate: largest delta it closes at", _fmt(theorem["largest_delta_that_closes_s"], " s"))
+        )
+    loops = rate.get("tube_closed_loop")
+    if loops is not None:
+        proven = "proven" if loops["tube_proven"] else "not proven"
+        for name, pair in loops["runs"].items():
+            on, off = pair["tube_on"], pair["tube_off"]
+            rows.append(
+                (
+                    f"{name}: tau_h not attained after entry, tube"
+                    f" {_fmt(loops['candidate_tube_N'], ' N')} ({proven}) / off",
+                    f"{on.get('not_attained_after_entry', '—')} / "
+                    f"{off.get('not_attained_after_entry', '—')}",
+                )
+            )
+            rows.append(
+                (
+                    f"{name}: IAE tube on / off",
+                    f"{_fmt(on['iae_position_m_s'], ' m s')} /"
+                    f" {_fmt(off['iae_position_m_s'], ' m s')}",
+                )
+            )
+    return rows

@@ -19,7 +19,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Annotated, Any, Literal, cast, get_args
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
 from auv_lmpc.controllers.backstepping import BacksteppingController
@@ -153,6 +153,25 @@ class LMPCConfig(BaseModel):
         default=False,
         description="predict and compensate with the estimator's current and force bias",
     )
+    candidate_tube: PositiveFloat | None = Field(
+        default=None,
+        description=(
+            "N per thruster: keep the first move within this of the candidate T_h"
+            " (|T_0 - T_h| <= candidate_tube; docs/theory.md section 7.5), at most"
+            " thrust_rate_max * sampling_period; default: no such bound"
+        ),
+    )
+
+    @field_validator("candidate_tube")
+    @classmethod
+    def _tube_within_rate(cls, v: float | None, info: ValidationInfo) -> float | None:
+        rate, delta = info.data.get("thrust_rate_max"), info.data.get("sampling_period")
+        if v is not None and rate is not None and delta is not None and v > rate * delta:
+            raise ValueError(
+                f"{v:g} N exceeds the per-sample rate limit thrust_rate_max * sampling_period"
+                f" = {rate * delta:g} N; choose a value in (0, {rate * delta:g}] or remove it"
+            )
+        return v
 
     @field_validator("Q", "P")
     @classmethod
@@ -181,6 +200,7 @@ class LMPCConfig(BaseModel):
             rk4_substeps=self.resolved_rk4_substeps(params),
             name=self.kind,
             offset_free=self.offset_free,
+            candidate_tube=self.candidate_tube,
         )
 
     def resolved_rk4_substeps(self, params: VehicleParams) -> int:

@@ -160,6 +160,7 @@ _UNARY: dict[int, Callable[[Bracket], Bracket]] = {
     ca.OP_COSH: lambda a: _even(a, np.cosh),
     ca.OP_TANH: lambda a: _monotone(np.tanh, a, True),
     ca.OP_FABS: lambda a: _even(a, np.abs),
+    ca.OP_SIGN: lambda a: (np.sign(a[0]), np.sign(a[1])),  # non-decreasing
 }
 _BINARY: dict[int, Callable[[Bracket, Bracket], Bracket]] = {
     ca.OP_ADD: lambda a, b: (a[0] + b[0], a[1] + b[1]),

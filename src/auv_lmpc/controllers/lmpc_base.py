@@ -17,6 +17,11 @@ At each sampling instant ``t_k`` with measured state ``x_k`` and previous thrust
    evaluated exactly, whatever the solver mode) and applies ``T_0`` projected exactly
    onto the limits, or applies ``T_h`` and records a fallback.
 
+With a candidate tube (``candidate_tube = c_T``, N) step 3 also bounds the first move,
+``|T_0 - T_h|_inf <= c_T`` (box bounds on ``T_0``; ``T_0 = T_h`` satisfies them), and step 4
+checks it and projects onto it: the thrust applied stays within ``c_T`` of the candidate,
+the hypothesis of the rate theorem of ``docs/theory.md`` §7.5.
+
 Offset-free (``offset_free = True``): the closed loop hands the controller an estimated
 disturbance ``d = [V_x, V_y, b_u, b_v, b_r]`` before each step
 (:meth:`LMPCBase.set_disturbance`). The law of step 1 and its ``T_h`` then compensate it
@@ -236,6 +241,8 @@ class LMPCProblem:
     name : label used in results
     offset_free : predict and compensate with an estimated disturbance (set per step by
         :meth:`LMPCBase.set_disturbance`)
+    candidate_tube : ``c_T`` (N): keep the first move within ``c_T`` of the candidate
+        ``T_h`` per thruster (``docs/theory.md`` §7.5); ``None`` (default): no such bound
     """
 
     params: VehicleParams
@@ -250,6 +257,7 @@ class LMPCProblem:
     rk4_substeps: int = 1
     name: str = "lmpc"
     offset_free: bool = False
+    candidate_tube: float | None = None
 
     def __post_init__(self) -> None:
         if self.contraction_form not in CONTRACTION_FORMS:
@@ -257,6 +265,35 @@ class LMPCProblem:
                 f"contraction must be one of {', '.join(CONTRACTION_FORMS)},"
                 f" got {self.contraction_form!r}"
             )
+        if self.candidate_tube is not None:
+            check_candidate_tube(self.candidate_tube, self.limits)
+
+
+def check_candidate_tube(value: float, limits: InputLimits, field: str = "candidate_tube") -> None:
+    """Refuse a tube width that is not a finite number in ``(0, Delta T]``.
+
+    Raises
+    ------
+    ValueError
+        Naming ``field``, the value and the admissible range.
+
+    Examples
+    --------
+    >>> lim = InputLimits(np.array([500.0]), np.array([200.0]))
+    >>> check_candidate_tube(50.0, lim)
+    >>> check_candidate_tube(250.0, lim)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: candidate_tube = 250 N exceeds ... Delta T = 200 N ...; choose a value in (0, 200]
+    """
+    dT = float(np.min(limits.step))
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{field} must be a positive finite number of newtons, got {value!r}")
+    if value > dT:
+        raise ValueError(
+            f"{field} = {value:g} N exceeds the per-sample rate limit Delta T = {dT:g} N"
+            f" (thrust_rate_max * sampling_period); choose a value in (0, {dT:g}]"
+        )
 
 
 def resolve_deadline(deadline: float | None, sampling_period: float) -> float:
@@ -344,13 +381,15 @@ class LMPCBase:
             contraction_row=next_value if self.sampled and self.exact_sampled_row else None,
             rk4_substeps=problem.rk4_substeps,
             disturbance=problem.offset_free,
+            candidate_tube=problem.candidate_tube,
         )
         self.offset_free = problem.offset_free
+        self.candidate_tube = problem.candidate_tube
         self._disturbance = np.zeros(N_DISTURBANCE)
         self.next_lyapunov = SampledContraction(self.ocp.F, params, gains)
         self.allocator = ThrustAllocator(params.B)
-        # c and d sit just before the model parameters (the disturbance) at the end of p.
-        end = self.ocp.p.shape[0] - self.ocp.n_theta
+        # c and d sit just before the tube centre and the model parameters at the end of p.
+        end = self.ocp.p.shape[0] - self.ocp.n_theta - self.ocp.n_tube
         self._cd = slice(end - params.n_thrusters - 1, end)
         self._window = ReferenceWindow(problem.reference, problem.sampling_period, problem.horizon)
         self._shift = self.ocp.shift_function()
@@ -416,7 +455,8 @@ class LMPCBase:
             # Sums in a fixed order (no BLAS): the generated C (rti-c) computes the same bits.
             c, _ = normalised_row(matvec(self._B_T, aux.sigma), 0.0)
             d = p_d = dot(c, T_h)
-        p = self.ocp.parameters(state, self._T_prev, x_ref, c, p_d, dist)
+        centre = T_h if self.candidate_tube is not None else None
+        p = self.ocp.parameters(state, self._T_prev, x_ref, c, p_d, dist, centre)
         return StepProblem(
             state,
             ref,
@@ -484,6 +524,7 @@ class LMPCBase:
                 "V_next_aux": problem.V_next_aux,
                 "solver_time_s": outcome.solver_time_s,
                 "saturated": float(problem.aux_clipped),
+                "candidate_gap": float(np.max(np.abs(T_apply - problem.T_h))),
             },
         )
 
@@ -508,7 +549,8 @@ class LMPCBase:
 
         An answer is accepted only if the solver succeeded, it is finite, its first move
         is within the limits (``LIMIT_TOL``) and satisfies the contraction constraint
-        (``CONTRACTION_TOL``); it is then projected exactly onto the limits. The sampled
+        (``CONTRACTION_TOL``) and, with a candidate tube, lies within ``c_T + LIMIT_TOL`` of
+        ``T_h``; it is then projected exactly onto the limits (and the tube). The sampled
         form is checked on the projected move, exactly (the predictor evaluated at it),
         with tolerance ``SAMPLED_TOL_ABS + SAMPLED_TOL_REL |d V_next / d T|`` (J). Otherwise the
         admissible auxiliary thrust ``T_h`` is returned (with the fault's status if the solve
@@ -531,6 +573,13 @@ class LMPCBase:
             limit_tol=LIMIT_TOL,
             contraction_tol=CONTRACTION_TOL,
         )
+        if self.candidate_tube is not None and status is StepStatus.OPTIMAL:
+            # The tube |T_0 - T_h| <= c_T, checked up to LIMIT_TOL, then projected onto
+            # exactly (T_h is in the limits box, so the result stays in both boxes).
+            c_T = self.candidate_tube
+            if np.max(np.abs(T_apply - problem.T_h)) > c_T + LIMIT_TOL:
+                return problem.T_h, StepStatus.FALLBACK_INFEASIBLE
+            T_apply = np.minimum(np.maximum(T_apply, problem.T_h - c_T), problem.T_h + c_T)
         if self.sampled and status is StepStatus.OPTIMAL:
             tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * problem.row_scale
             if self._predicted_next(problem, T_apply) > problem.V_next_aux + tol:

@@ -2,7 +2,7 @@
 
 Decision vector ``w = [X_0, T_0, X_1, T_1, ..., T_{N-1}, X_N]`` (stage-interleaved, so
 structure-exploiting solvers can see the stages), parameters
-``p = [x0, T_prev, x_ref(0..N), c, d]``:
+``p = [x0, T_prev, x_ref(0..N), c, d]`` (then ``T_c``, with the candidate tube):
 
 * cost  ``sum_i ||X_i - x_ref,i||_Q^2 + ||T_i||_R^2 + ||X_N - x_ref,N||_P^2``  (9a)
 * ``X_0 = x0`` (9c) and ``X_{i+1} = F_RK4(X_i, T_i)`` (9b)
@@ -11,7 +11,9 @@ structure-exploiting solvers can see the stages), parameters
 * ``c^T T_0 <= d`` — the contraction constraint (9f), linear in ``T_0`` because
   ``V_dot`` is affine in ``tau`` (``c = B^T R^T s`` normalised, ``d = c^T T_h``); or, in
   its sampled-data form, ``V(t_1, X_1) <= d`` with ``d = V(t_1, F(x0, T_h))``
-  (:mod:`auv_lmpc.controllers.contraction`).
+  (:mod:`auv_lmpc.controllers.contraction`);
+* with ``candidate_tube = c_T``: ``|T_0 - T_c|_inf <= c_T``, ``T_c = T_h`` the candidate
+  (``docs/theory.md`` §7.5; feasible by construction, ``T_0 = T_h``).
 
 Offset-free (``disturbance=True``): the predictor is the same model function with the
 estimated disturbance ``theta = [V_x, V_y, b_u, b_v, b_r]`` as its ``current`` and
@@ -78,6 +80,9 @@ class TrackingOCP(MultipleShootingOCP):
         Predict with an estimated disturbance ``theta`` (offset-free MPC): ``F(x, T, theta)``
         integrates :func:`~auv_lmpc.vehicle.state_derivative` with ``current = theta[0:2]``
         and ``tau_ext = theta[2:5]``.
+    candidate_tube
+        ``c_T`` (N): the first move within ``c_T`` of the parameter ``T_c`` per thruster;
+        ``None``: no such row.
     """
 
     def __init__(
@@ -92,6 +97,7 @@ class TrackingOCP(MultipleShootingOCP):
         contraction_row: NextStateRow | None = None,
         rk4_substeps: int = 1,
         disturbance: bool = False,
+        candidate_tube: float | None = None,
     ) -> None:
         self.params = params
         self.disturbance = disturbance
@@ -131,6 +137,7 @@ class TrackingOCP(MultipleShootingOCP):
             contraction=contraction,
             model_parameters=N_DISTURBANCE if disturbance else 0,
             contraction_row=contraction_row,
+            first_move_tube=candidate_tube,
             state_name="x",
             input_name="T",
             reference_name="x_ref",
@@ -144,7 +151,9 @@ class TrackingOCP(MultipleShootingOCP):
         c: np.ndarray,
         d: float,
         disturbance: np.ndarray | None = None,
+        centre: np.ndarray | None = None,
     ) -> np.ndarray:
         """Stack the parameter vector; ``x_ref`` has shape ``(N + 1, 6)``; ``disturbance``
-        (offset-free OCP only) is ``[V_x, V_y, b_u, b_v, b_r]``."""
-        return self.stack_parameters(x0, T_prev, x_ref, c, d, theta=disturbance)
+        (offset-free OCP only) is ``[V_x, V_y, b_u, b_v, b_r]``; ``centre`` (with
+        ``candidate_tube`` only) the tube's centre ``T_c``."""
+        return self.stack_parameters(x0, T_prev, x_ref, c, d, theta=disturbance, centre=centre)

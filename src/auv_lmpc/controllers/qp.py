@@ -147,6 +147,10 @@ class _OCPPieces:
         self.dT = ocp.limits.step
         self.first_lb = ca.fmax(self.T_min, self.T_prev - self.dT)
         self.first_ub = ca.fmin(self.T_max, self.T_prev + self.dT)
+        if ocp.tube is not None:  # the candidate tube |T_0 - T_c| <= c_T: more box bounds
+            centre = p[k + nu + 1 : k + 2 * nu + 1]
+            self.first_lb = ca.fmax(self.first_lb, centre - ocp.tube)
+            self.first_ub = ca.fmin(self.first_ub, centre + ocp.tube)
 
 
 class QPIteration:

@@ -6,14 +6,16 @@ builds the NLP once:
 
 * decision vector ``w = [X_0, U_0, X_1, U_1, ..., U_{N-1}, X_N]`` (stage-interleaved, so
   structure-exploiting solvers can see the stages);
-* parameters ``p = [x0, U_prev, vec(ref(0..N)), extra_1, ..., extra_m, c, d, theta]`` with
-  ``ref`` of shape ``(N + 1, nx)``, the cost's extra parameters in the order given and,
-  last, the model parameters ``theta`` of ``F(X, U, theta)`` (none unless
-  ``model_parameters > 0``; an estimated disturbance, for offset-free MPC);
+* parameters ``p = [x0, U_prev, vec(ref(0..N)), extra_1, ..., extra_m, c, d, U_c, theta]``
+  with ``ref`` of shape ``(N + 1, nx)``, the cost's extra parameters in the order given,
+  the centre ``U_c`` of the first-move tube (only with ``first_move_tube``) and, last, the
+  model parameters ``theta`` of ``F(X, U, theta)`` (none unless ``model_parameters > 0``;
+  an estimated disturbance, for offset-free MPC);
 * constraint rows, per stage ``i``: ``X_0 - x0 = 0`` (``i = 0`` only), the rate row
   ``-dU <= U_i - U_{i-1} <= dU`` with ``U_{-1} = U_prev``, the contraction row
-  ``c^T U_0 - d <= 0`` (``i = 0`` only, if enabled) and the shooting gap
-  ``F(X_i, U_i) - X_{i+1} = 0``;
+  ``c^T U_0 - d <= 0`` (``i = 0`` only, if enabled), the first-move tube
+  ``-c_tube <= U_0 - U_c <= c_tube`` (``i = 0`` only, with ``first_move_tube``) and the
+  shooting gap ``F(X_i, U_i) - X_{i+1} = 0``;
 * the magnitude limits ``|U_i| <= U_max`` as variable bounds;
 * cost ``sum_i l(i, X_i, U_i, ref_i, extra) + l_N(X_N, ref_N)``.
 
@@ -81,6 +83,10 @@ class MultipleShootingOCP:
     model_parameters
         Size of ``theta``: ``F`` is then called as ``F(X, U, theta)`` with ``theta`` the
         last entries of ``p`` (0: ``F(X, U)``).
+    first_move_tube
+        ``c_tube > 0``: the row ``|U_0 - U_c|_inf <= c_tube`` around a parameter ``U_c``
+        (the candidate tube of ``docs/theory.md`` §7.5); ``None`` (default): no row, no
+        parameter (the problem is then exactly the one without the option).
     state_name, input_name, reference_name
         Names of the CasADi symbols (``{state}0``, ``{input}_prev``, ``{input}{i}``,
         ``{reference}``); they label the NLP, not its numbers.
@@ -100,6 +106,7 @@ class MultipleShootingOCP:
         contraction_row: NextStateRow | None = None,
         extra_parameters: Sequence[tuple[str, int]] = (),
         model_parameters: int = 0,
+        first_move_tube: float | None = None,
         state_name: str = "x",
         input_name: str = "u",
         reference_name: str = "x_ref",
@@ -109,6 +116,7 @@ class MultipleShootingOCP:
         self.F = F
         self.limits = limits
         self.contraction = contraction
+        self.tube = None if first_move_tube is None else float(first_move_tube)
 
         # ---- parameters
         p_x0 = ca.SX.sym(f"{state_name}0", nx)
@@ -119,7 +127,11 @@ class MultipleShootingOCP:
         p_d = ca.SX.sym("d", 1)
         self.n_theta = int(model_parameters)
         p_theta = ca.SX.sym("theta", self.n_theta)
-        self.p = ca.vertcat(p_x0, p_prev, ca.vec(p_ref), *extra.values(), p_c, p_d, p_theta)
+        self.n_tube = nu if self.tube is not None else 0
+        p_centre = ca.SX.sym(f"{input_name}_c", self.n_tube)
+        self.p = ca.vertcat(
+            p_x0, p_prev, ca.vec(p_ref), *extra.values(), p_c, p_d, p_centre, p_theta
+        )
         self._extra_sizes = [size for _, size in extra_parameters]
         theta = [p_theta] if self.n_theta else []
 
@@ -154,6 +166,10 @@ class MultipleShootingOCP:
                     g.append(contraction_row(Xs[1], p_ref[:, 1]) - p_d)
                 lbg.append(np.array([-np.inf]))
                 ubg.append(np.array([0.0]))
+            if i == 0 and self.tube is not None:
+                g.append(Us[0] - p_centre)
+                lbg.append(np.full(nu, -self.tube))
+                ubg.append(np.full(nu, self.tube))
             g.append(F(Xs[i], Us[i], *theta) - Xs[i + 1])
             lbg.append(np.zeros(nx))
             ubg.append(np.zeros(nx))
@@ -188,9 +204,11 @@ class MultipleShootingOCP:
         d: float,
         extra: Sequence[Any] = (),
         theta: Any = None,
+        centre: Any = None,
     ) -> np.ndarray:
         """Stack ``p``; ``ref`` has shape ``(N + 1, nx)``, ``extra`` follows
-        ``extra_parameters`` (each flattened), ``theta`` the model parameters."""
+        ``extra_parameters`` (each flattened), ``theta`` the model parameters, ``centre``
+        the first-move tube's centre ``U_c`` (required with ``first_move_tube``)."""
         if len(extra) != len(self._extra_sizes):
             raise ValueError(
                 f"expected {len(self._extra_sizes)} extra parameters, got {len(extra)}"
@@ -198,6 +216,9 @@ class MultipleShootingOCP:
         th = np.zeros(0) if theta is None else np.asarray(theta, float).reshape(-1)
         if th.size != self.n_theta:
             raise ValueError(f"expected {self.n_theta} model parameters, got {th.size}")
+        uc = np.zeros(0) if centre is None else np.asarray(centre, float).reshape(-1)
+        if uc.size != self.n_tube:
+            raise ValueError(f"expected a tube centre of {self.n_tube} entries, got {uc.size}")
         return np.concatenate(
             [
                 np.asarray(x0, float),
@@ -206,6 +227,7 @@ class MultipleShootingOCP:
                 *(np.asarray(e, float).reshape(-1) for e in extra),
                 np.asarray(c, float),
                 [float(d)],
+                uc,
                 th,
             ]
         )
