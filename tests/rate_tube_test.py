@@ -157,3 +157,12 @@ def test_tube_certificate_reports_rows_and_refuses_nothing_silently() -> None:
     # at 0.2 s even the values at points leave no tube: the proof cannot close there
     assert out["rows"][0]["status"] == "screened_out" and out["closes_at_scenario_delta"] is False
     assert "a proof" in out["method"]
+    from auv_lmpc.certify import CertifySettings
+    from auv_lmpc.cli_certify import _tube_rows
+    from auv_lmpc.roa import ROAError
+
+    rows = dict(_tube_rows({"tube_theorem": out, "tube_closed_loop": None}))
+    assert rows["rate: tube theorem closes at delta (proof)"] == "no"
+    for bad in ({"tube": -1.0}, {"tube": float("nan")}, {"tube_boxes": -1}):
+        with pytest.raises(ROAError, match="--tube"):
+            CertifySettings(**bad)  # type: ignore[arg-type]

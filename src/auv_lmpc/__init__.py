@@ -41,6 +41,7 @@ from auv_lmpc.feasibility import (
 from auv_lmpc.level_sets import BacksteppingLevelSets, scenario_level_sets
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.plant import integrate_hold
+from auv_lmpc.rate_tube import TubeSettings, tube_certificate
 from auv_lmpc.roa_certificate import CertifiedLevel
 from auv_lmpc.run_result import RunResult, load_run, run
 from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
@@ -59,6 +60,7 @@ __all__ = [
     "FeasibilityReport",
     "InfeasibleReferenceError",
     "ThrustAllocator",
+    "TubeSettings",
     "certify_region",
     "certify_scenario",
     "check_reference",
@@ -81,4 +83,5 @@ __all__ = [
     "run",
     "scenario_level_sets",
     "simulate",
+    "tube_certificate",
 ]

@@ -294,7 +294,8 @@ def growth(mu: float, delta: float) -> float:
     """
     if abs(mu * delta) < 1e-12:
         return float(delta)
-    return float(np.expm1(mu * delta) / mu)
+    with np.errstate(over="ignore"):  # an unbounded mu gives an infinite factor
+        return float(np.expm1(mu * delta) / mu)
 
 
 def level_over_sample(rho: float, W: float, gamma: float, g: float, delta: float) -> float:

@@ -1,0 +1,108 @@
+"""Print the candidate-tube numbers of ``docs/theory.md`` §7.5 for the four seed cases.
+
+For each case: the tube theorem (:func:`auv_lmpc.rate_tube.tube_certificate`, at the
+certified level ``rho_cert`` of §7.4 and below it, at the scenario's sampling period and
+shorter ones), then the closed loop with ``candidate_tube`` on against off
+(:func:`auv_lmpc.rate_tube.count_tube_steps`). Usage, from the repository root::
+
+    python scripts/rate_tube_report.py                  # all four cases, tube 50 N
+    python scripts/rate_tube_report.py case1 --tube 20  # one case, another tube
+    python scripts/rate_tube_report.py --json out.json  # also write everything as JSON
+
+The certified levels are the ones of the §7.4 table (``auv-lmpc roa NAME --samples 0
+--certificate-boxes 12000 --certificate-seconds 3600``), given here so that the report
+takes minutes, not an hour.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from auv_lmpc.guarantees import decay_rate
+from auv_lmpc.level_sets import scenario_level_sets
+from auv_lmpc.rate_tube import TubeSettings, count_tube_steps, tube_certificate
+from auv_lmpc.runner import run_scenario
+from auv_lmpc.scenario import load_scenario
+
+RHO_CERT = {"case1": 0.1937, "case2": 0.2341, "case1-sampled": 25.24, "case2-sampled": 20.85}
+"""The certified levels of docs/theory.md §7.4."""
+
+
+def report(name: str, tube: float, modes: list[str], boxes: int) -> dict:
+    sc = load_scenario(name)
+    cfg = sc.controller
+    _, sets = scenario_level_sets(sc, "the rate part is checked")
+    theorem = tube_certificate(
+        sets,
+        rho_top=RHO_CERT[name],
+        delta=cfg.sampling_period,
+        rate_max=cfg.thrust_rate_max,
+        gamma=decay_rate(sets.params, cfg.gains),
+        t_end=sc.duration,
+        settings=TubeSettings(full_boxes=boxes),
+    )
+    print(f"\n{name}: weights {np.round(theorem['weights'], 3).tolist()}")
+    print(
+        "  delta(s) dT(N)  rho      W(N)   rho_bar   F0(N/s)    F1(1/s)  mu(1/s)"
+        "  m(0)(N)   c_max(N) c_pts(N)  status        T* in box"
+    )
+    for r in theorem["rows"]:
+        print(
+            f"  {r['delta_s']:<8.3g} {r['delta_T_N']:<6.3g} {r['rho']:<8.3g} {r['W']:<6.3g}"
+            f" {r['rho_bar']:<9.3g} {r['F0']:<10.3g} {r['F1']:<8.3g} {r['mu']:<8.3g}"
+            f" {r['move_c0_N']:<9.3g} {r['c_max_N']:<8.3g} {r['c_max_sampled_values_N']:<9.3g}"
+            f" {r['status']:<13} {r['magnitude_proven']}"
+        )
+    print(
+        f"  closes at delta = {cfg.sampling_period} s: {theorem['closes_at_scenario_delta']};"
+        f" largest delta that closes: {theorem['largest_delta_that_closes_s']}"
+    )
+    step = cfg.limits(sets.params).step
+    loops = {}
+    for mode in modes:
+        for c in (None, tube):
+            update = {"solver": mode, "candidate_tube": c}
+            run = run_scenario(sc.model_copy(update={"controller": cfg.model_copy(update=update)}))
+            counts = count_tube_steps(run.result, sets, rho=RHO_CERT[name], step_limit=step)
+            m = run.metrics
+            key = f"{mode}/tube={c}"
+            loops[key] = {
+                "iae_position_m_s": m.get("iae_position"),
+                "convergence_time_s": m.get("convergence_time_s"),
+                "fallback_count": m.get("fallback_count"),
+                "steps_tau_h_not_attained": int(np.nansum(run.result.saturated)),
+                **counts,
+            }
+            print(
+                f"  {key:<18} IAE {m.get('iae_position'):.4f} m s, convergence"
+                f" {m.get('convergence_time_s')} s, fallbacks {m.get('fallback_count')},"
+                f" not attained {loops[key]['steps_tau_h_not_attained']}; first in Omega"
+                f" {counts['first_in_omega']}, after it: not attained"
+                f" {counts.get('not_attained_after_entry')}, rate-clipped"
+                f" {counts.get('rate_clipped_after_entry')}, left Omega"
+                f" {counts.get('left_omega_after_entry')}, max |T - T*|"
+                f" {counts.get('max_thrust_to_T_star_after_entry_N', float('nan')):.1f} N,"
+                f" max T* move {counts.get('max_T_star_move_after_entry_N', float('nan')):.1f} N"
+            )
+    return {"theorem": theorem, "closed_loop": loops}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("cases", nargs="*", default=list(RHO_CERT))
+    parser.add_argument("--tube", type=float, default=50.0, help="candidate_tube (N) of the runs")
+    parser.add_argument("--modes", default="ipopt,rti", help="solver modes of the runs")
+    parser.add_argument("--boxes", type=int, default=20_000, help="boxes per bound")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    out = {c: report(c, args.tube, args.modes.split(","), args.boxes) for c in args.cases}
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
