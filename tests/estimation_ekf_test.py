@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -67,26 +68,21 @@ def test_integrated_random_walk_transition() -> None:
     np.testing.assert_allclose(F(z)[3:5] - F(still)[3:5], 0.05 * a_body, rtol=0.05)
 
 
-def _ramp_current_error(model: str) -> float:
-    """Current error after 20 s of exact readings while the current ramps at 0.01 m/s^2."""
-    ekf = ExtendedKalmanFilter(
-        FALCON, EKFSettings(current_model=model, current_rate_std=0.005, current_jerk_std=1e-3)
-    )
+def _current_error(settings: EKFSettings, current: Any, rate: Any) -> float:
+    """Current error after 20 s of exact readings of a vehicle in ``current(t)`` (m/s),
+    whose rate is ``rate(t)`` (m/s^2)."""
+    ekf = ExtendedKalmanFilter(FALCON, settings)
     x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
     ekf.reset(0.0, x)
     thrust = np.array([60.0, 60.0, 10.0, -10.0])
-    rate = np.array([0.0, 0.01])
 
     def f(xx: np.ndarray, tt: float) -> np.ndarray:
         xdot = np.asarray(
-            state_derivative(
-                FALCON, xx, FALCON.B @ thrust, current=np.array([0.1, 0.0]) + rate * tt
-            )
+            state_derivative(FALCON, xx, FALCON.B @ thrust, current=current(tt))
         ).reshape(-1)
+        a = rate(tt)
         c, s_ = np.cos(xx[2]), np.sin(xx[2])
-        return xdot + np.array(
-            [0, 0, 0, c * rate[0] + s_ * rate[1], -s_ * rate[0] + c * rate[1], 0]
-        )
+        return xdot + np.array([0, 0, 0, c * a[0] + s_ * a[1], -s_ * a[0] + c * a[1], 0])
 
     dt, std = 0.02, np.array([1e-3, 1e-3])
     for k in range(1000):
@@ -100,7 +96,14 @@ def _ramp_current_error(model: str) -> float:
             ekf.update(Measurement("position", ekf.t, x[0:2], std))
             ekf.update(Measurement("heading", ekf.t, x[2:3], std[:1]))
             ekf.update(Measurement("velocity", ekf.t, x[3:5], std))
-    return float(np.linalg.norm(ekf.z[6:8] - (np.array([0.1, 0.0]) + rate * 20.0)))
+    return float(np.linalg.norm(ekf.z[6:8] - current(20.0)))
+
+
+def _ramp_current_error(model: str) -> float:
+    """Current error after 20 s while the current ramps at 0.01 m/s^2."""
+    settings = EKFSettings(current_model=model, current_rate_std=0.005, current_jerk_std=1e-3)
+    rate = np.array([0.0, 0.01])
+    return _current_error(settings, lambda t: np.array([0.1, 0.0]) + rate * t, lambda t: rate)
 
 
 def test_integrated_random_walk_follows_a_ramping_current_without_lag() -> None:
@@ -111,6 +114,31 @@ def test_integrated_random_walk_follows_a_ramping_current_without_lag() -> None:
         _ramp_current_error("integrated-random-walk"),
     )
     assert lag_irw < 0.1 * lag_rw and lag_irw < 5e-3
+
+
+def test_harmonic_current_follows_an_oscillating_current() -> None:
+    # An oscillation of a known period is in the harmonic model's class (a_c' = -w^2 (V_c
+    # - V_m)): no lag once its phase and amplitude are learnt; the integrated random walk,
+    # whose model has a constant rate, lags it. Period 8 s, amplitude 0.1 m/s.
+    w = 2.0 * np.pi / 8.0
+
+    def current(t: float) -> np.ndarray:
+        return np.array([0.1, 0.2 + 0.1 * np.sin(w * t)])
+
+    def rate(t: float) -> np.ndarray:
+        return np.array([0.0, 0.1 * w * np.cos(w * t)])
+
+    kw: dict[str, Any] = dict(
+        current_rate_std=1e-3, current_jerk_std=1e-3, current_mean_rate_std=1e-3,
+        force_bias_rate_std=(0.1, 0.1, 0.01),
+    )  # fmt: skip
+    irw = _current_error(EKFSettings(current_model="integrated-random-walk", **kw), current, rate)
+    harmonic = _current_error(
+        EKFSettings(current_model="harmonic", current_period=8.0, **kw), current, rate
+    )
+    assert harmonic < 0.2 * irw and harmonic < 0.01
+    with pytest.raises(ValueError, match="needs current_period > 0 s"):
+        ExtendedKalmanFilter(FALCON, EKFSettings(current_model="harmonic"))
 
 
 def test_joseph_update_keeps_the_covariance_symmetric_positive_definite(
@@ -227,3 +255,16 @@ def test_position_dropout_is_reported_and_bridged() -> None:
     assert m["dropout_max_position_std"] == pytest.approx(pos_std[(t >= 8) & (t <= 14)].max())
     assert m["dropout_max_estimate_error"] < 0.5
     assert m["fallback_count"] == 0 and m["thrust_limit_violations"] == 0
+
+
+def test_harmonic_current_period_is_checked_on_load() -> None:
+    from pydantic import ValidationError
+
+    from auv_lmpc.estimation.config import EstimatorConfig
+
+    with pytest.raises(ValidationError, match="estimator.current_period: current_model"):
+        EstimatorConfig(current_model="harmonic")
+    with pytest.raises(ValidationError, match="only the 'harmonic' current model has a period"):
+        EstimatorConfig(current_period=30.0)
+    cfg = EstimatorConfig(current_model="harmonic", current_period=30.0)
+    assert cfg.build(FALCON).names[-4:] == ("Vc_rate_x", "Vc_rate_y", "Vc_mean_x", "Vc_mean_y")

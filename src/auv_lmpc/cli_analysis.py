@@ -154,7 +154,8 @@ def consistency(
                 "nees_fraction_inside_band", "nees_fraction_above_band",
                 "nees_fraction_below_band")
         )),
-        ("consistent (>= 90 % inside)", "yes" if summary["consistent"] else "no"),
+        ("consistent (>= 95 % inside, full and every block)",
+         "yes" if summary["consistent"] else "no"),
         ("RMSE position / heading", f"{summary['rmse_position_mean']:.4f} m / "
          f"{summary['rmse_heading_mean']:.4f} rad"),
         ("RMSE velocity / current", f"{summary['rmse_velocity_mean']:.4f} / "

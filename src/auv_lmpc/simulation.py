@@ -189,7 +189,9 @@ def simulate(
     feedback
         Sensors and an estimator: the controller then sees the estimate (the plant is
         integrated to every sensor instant; ``noise`` must be ``None``). A controller
-        with ``offset_free`` set also receives the estimated disturbance.
+        with ``offset_free`` set also receives the estimated disturbance; at an instant
+        where it is not finite the controller keeps the last finite one, and the run
+        counts it in ``estimation.counts["disturbance_held"]`` (``metrics.json``).
     on_step
         Called as ``on_step(k, n)`` after each step (progress reporting).
 
@@ -237,6 +239,7 @@ def simulate(
         record_z = np.empty((n + 1, len(feedback.names)))
         record_std = np.empty((n + 1, len(feedback.names)))
     offset_free = isinstance(controller, DisturbanceAware) and bool(controller.offset_free)
+    held = [0]  # sampling instants whose disturbance estimate was not finite
 
     def measure(x: np.ndarray) -> np.ndarray:
         if rng is None or noise is None:
@@ -250,7 +253,10 @@ def simulate(
             if est.covariance is not None:
                 record_P.append(est.covariance)
         if offset_free and est.disturbance is not None:
-            controller.set_disturbance(est.disturbance)  # type: ignore[attr-defined]
+            if np.all(np.isfinite(est.disturbance)):
+                controller.set_disturbance(est.disturbance)  # type: ignore[attr-defined]
+            else:  # the controller keeps the last finite estimate; recorded, never raised
+                held[0] += 1
         return est.state
 
     if feedback is not None:
@@ -346,7 +352,7 @@ def simulate(
             feedback.names,
             record_z[: m + 1],
             record_std[: m + 1],
-            feedback.summary(),
+            {**feedback.summary(), "disturbance_held": held[0]},
             np.array(record_P[: m + 1]) if len(record_P) >= m + 1 else None,
         ),
         completed=m == n,

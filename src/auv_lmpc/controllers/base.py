@@ -117,6 +117,53 @@ class Controller(Protocol):
         ...
 
 
+DISTURBANCE_NAMES = ("V_x", "V_y", "b_u", "b_v", "b_r")
+"""The components of an estimated disturbance, in order (m/s, m/s, N, N, N m)."""
+
+
+class DisturbanceError(ValueError):
+    """An estimated disturbance handed to ``set_disturbance`` is not five finite numbers.
+
+    The controller keeps the disturbance it had; the closed loop
+    (:func:`~auv_lmpc.simulation.simulate`) never hands it one: it holds the last finite
+    estimate and counts the step in ``disturbance_held``.
+    """
+
+
+def checked_disturbance(disturbance: np.ndarray) -> np.ndarray:
+    """``disturbance`` as a float array of the five components, checked.
+
+    Raises
+    ------
+    DisturbanceError
+        If it has not exactly five components or one of them is not finite (the message
+        names them).
+
+    Examples
+    --------
+    >>> checked_disturbance([0.1, 0.2, 0.0, 0.0, 0.0]).tolist()
+    [0.1, 0.2, 0.0, 0.0, 0.0]
+    >>> try:
+    ...     checked_disturbance([0.1, float("nan"), 0.0, 0.0, 0.0])
+    ... except DisturbanceError as exc:
+    ...     print(str(exc)[:42])
+    set_disturbance: V_y = nan is not finite (
+    """
+    d = np.asarray(disturbance, dtype=float).reshape(-1)
+    if d.size != len(DISTURBANCE_NAMES):
+        raise DisturbanceError(
+            f"set_disturbance: expected the {len(DISTURBANCE_NAMES)} components"
+            f" [{', '.join(DISTURBANCE_NAMES)}], got {d.size} numbers"
+        )
+    bad = [f"{n} = {v}" for n, v in zip(DISTURBANCE_NAMES, d, strict=True) if not np.isfinite(v)]
+    if bad:
+        raise DisturbanceError(
+            f"set_disturbance: {', '.join(bad)} {'is' if len(bad) == 1 else 'are'} not finite"
+            " (an estimator that diverged?); the controller keeps its previous disturbance"
+        )
+    return d.copy()
+
+
 @runtime_checkable
 class DisturbanceAware(Protocol):
     """A controller that can act on an estimated disturbance (offset-free mode).
@@ -187,11 +234,14 @@ class AllocatedForceLaw:
         self._disturbance = np.zeros(5)
 
     def set_disturbance(self, disturbance: np.ndarray) -> None:
-        """The estimated ``[V_x, V_y, b_u, b_v, b_r]`` from the next step on."""
-        d = np.asarray(disturbance, dtype=float).reshape(-1)
-        if d.size != 5 or not np.all(np.isfinite(d)):
-            raise ValueError(f"the disturbance must be 5 finite numbers, got {d}")
-        self._disturbance = d.copy()
+        """The estimated ``[V_x, V_y, b_u, b_v, b_r]`` from the next step on.
+
+        Raises
+        ------
+        DisturbanceError
+            If it is not five finite numbers (the previous disturbance is kept).
+        """
+        self._disturbance = checked_disturbance(disturbance)
 
     def compensated(self, state: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """``tau - w(x, d)`` when offset-free, else ``tau``."""

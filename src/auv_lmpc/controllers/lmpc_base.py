@@ -46,7 +46,7 @@ import numpy as np
 from auv_lmpc._backend import dot, matvec
 from auv_lmpc.allocation import ThrustAllocator
 from auv_lmpc.backstepping import BacksteppingLaw, BacksteppingOutput, lyapunov_value
-from auv_lmpc.controllers.base import ControlStep, Prediction, StepStatus
+from auv_lmpc.controllers.base import ControlStep, Prediction, StepStatus, checked_disturbance
 from auv_lmpc.controllers.contraction import (
     CONTRACTION_FORMS,
     SAMPLED_TOL_ABS,
@@ -373,11 +373,14 @@ class LMPCBase:
 
     def set_disturbance(self, disturbance: np.ndarray) -> None:
         """The estimated ``[V_x, V_y, b_u, b_v, b_r]`` used from the next step on (ignored
-        unless ``offset_free``)."""
-        d = np.asarray(disturbance, dtype=float).reshape(-1)
-        if d.size != N_DISTURBANCE or not np.all(np.isfinite(d)):
-            raise ValueError(f"the disturbance must be {N_DISTURBANCE} finite numbers, got {d}")
-        self._disturbance = d.copy()
+        unless ``offset_free``).
+
+        Raises
+        ------
+        DisturbanceError
+            If it is not five finite numbers (the previous disturbance is kept).
+        """
+        self._disturbance = checked_disturbance(disturbance)
 
     @property
     def disturbance(self) -> np.ndarray | None:

@@ -4,7 +4,8 @@ Decision vector ``w = [X_0, T_0, X_1, T_1, ..., T_{N-1}, X_N]`` (stage-interleav
 structure-exploiting solvers can see the stages), parameters
 ``p = [x0, T_prev, x_ref(0..N), c, d]``:
 
-* cost  ``sum_i ||X_i - x_ref,i||_Q^2 + ||T_i||_R^2 + ||X_N - x_ref,N||_P^2``  (9a)
+* cost  ``sum_i ||X_i - x_ref,i||_Q^2 + ||T_i - T_w||_R^2 + ||X_N - x_ref,N||_P^2``  (9a),
+  ``T_w = 0`` unless offset-free
 * ``X_0 = x0`` (9c) and ``X_{i+1} = F_RK4(X_i, T_i)`` (9b)
 * ``|T_i| <= T_max`` as variable bounds (9d)
 * ``|T_i - T_{i-1}| <= dT_max`` with ``T_{-1} = T_prev`` (9e)
@@ -15,7 +16,12 @@ structure-exploiting solvers can see the stages), parameters
 
 Offset-free (``disturbance=True``): the predictor is the same model function with the
 estimated disturbance ``theta = [V_x, V_y, b_u, b_v, b_r]`` as its ``current`` and
-``tau_ext``; ``theta`` is the last entry of ``p``.
+``tau_ext``; ``theta`` is the last entry of ``p``. The input cost is then taken from the thrust
+``T_w = B^+ (-w(x0, theta))`` that cancels the disturbance's force at ``x0``
+(:func:`~auv_lmpc.vehicle.disturbance_force`): the offset-free input target of Pannocchia
+& Rawlings (2003), so that holding the vehicle against a current costs nothing more than
+on the nominal model (with ``||T_i||_R^2`` the optimum trades a tracking offset for the
+thrust the current needs).
 
 The problem is built once; per step only ``p`` and the initial guess change.
 """
@@ -31,7 +37,7 @@ import numpy as np
 from auv_lmpc.controllers.transcription import MultipleShootingOCP, NextStateRow
 from auv_lmpc.integrators import rk4_step
 from auv_lmpc.limits import InputLimits
-from auv_lmpc.vehicle import VehicleParams, state_derivative
+from auv_lmpc.vehicle import VehicleParams, disturbance_force, state_derivative
 
 NX = 6
 N_DISTURBANCE = 5
@@ -112,9 +118,17 @@ class TrackingOCP(MultipleShootingOCP):
         F = ca.Function("F_rk4", [x, T, *theta], [x_next]).expand()
 
         Q, R, P = (ca.DM(np.asarray(v, dtype=float)) for v in (weights.Q, weights.R, weights.P))
+        # Offset-free: the thrust that cancels the disturbance's force at x0 is not charged.
+        self.input_target: ca.Function | None = None
+        if disturbance:
+            w = disturbance_force(params, x, theta[0][0:2], theta[0][2:5])
+            T_w = ca.DM(params.B_pinv) @ (-w)
+            self.input_target = ca.Function("T_w", [x, theta[0]], [T_w]).expand()
 
         def stage_cost(i: int, X: Any, U: Any, x_ref: Any, extra: dict[str, Any]) -> Any:
             err = X - x_ref
+            if self.input_target is not None:
+                U = U - self.input_target(extra["x0"], extra["theta"])
             return ca.sum1(Q * err**2) + ca.sum1(R * U**2)
 
         def terminal_cost(X: Any, x_ref: Any) -> Any:

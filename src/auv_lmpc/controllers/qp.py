@@ -147,6 +147,12 @@ class _OCPPieces:
         self.dT = ocp.limits.step
         self.first_lb = ca.fmax(self.T_min, self.T_prev - self.dT)
         self.first_ub = ca.fmin(self.T_max, self.T_prev + self.dT)
+        # Offset-free: the input cost is ||T_i - T_w||_R^2, a linear term -2 R T_w per stage.
+        self.q_input = (
+            -2 * ca.DM(Rd) * ocp.input_target(self.x0, p_theta[0])
+            if ocp.input_target is not None
+            else None
+        )
 
 
 class QPIteration:
@@ -290,6 +296,8 @@ class CondensedQP(QPIteration):
         WS = ca.mtimes(ca.DM(ca.Sparsity.diag(W.size), 2 * W), S_all)
         H = ca.mtimes(S_all.T, WS) + ca.DM(np.diag(np.tile(2 * pc.R, N)))
         q = ca.mtimes(WS.T, s_all - ca.vec(pc.ref[:, 1:]))
+        if pc.q_input is not None:
+            q = q + ca.repmat(pc.q_input, N, 1)
         D = np.zeros(((N - 1) * nu, n_u))  # -dT <= T_k - T_{k-1} <= dT   (9e)
         for k in range(1, N):
             D[(k - 1) * nu : k * nu, k * nu : (k + 1) * nu] = np.eye(nu)
@@ -356,6 +364,8 @@ class StageQP(QPIteration):
                 q[x_of[k] : x_of[k] + NX] = -2 * W * pc.ref[:, k]
             if k < N:
                 h_diag[u_of[k] : u_of[k] + nu] = 2 * pc.R
+                if pc.q_input is not None:
+                    q[u_of[k] : u_of[k] + nu] = pc.q_input
         H = ca.SX(ca.DM(ca.Sparsity.diag(n_z), h_diag))
         n_a = sum(nxs[1:]) + sum(ngs)
         A = ca.SX(n_a, n_z)

@@ -77,7 +77,8 @@ class MultipleShootingOCP:
         :mod:`auv_lmpc.controllers.contraction`.
     extra_parameters
         ``(name, size)`` of model-specific parameters placed between the reference and
-        ``c``; the stage cost receives them as ``extra[name]``.
+        ``c``; the stage cost receives them as ``extra[name]``, and also the initial
+        state ``extra["x0"]`` and, with model parameters, ``extra["theta"]``.
     model_parameters
         Size of ``theta``: ``F`` is then called as ``F(X, U, theta)`` with ``theta`` the
         last entries of ``p`` (0: ``F(X, U)``).
@@ -122,6 +123,9 @@ class MultipleShootingOCP:
         self.p = ca.vertcat(p_x0, p_prev, ca.vec(p_ref), *extra.values(), p_c, p_d, p_theta)
         self._extra_sizes = [size for _, size in extra_parameters]
         theta = [p_theta] if self.n_theta else []
+        # What the stage cost may read besides its extra parameters: the initial state and,
+        # with model parameters, theta (an offset-free cost's input target uses both).
+        context = {"x0": p_x0, **({"theta": p_theta} if self.n_theta else {})}
 
         # ---- decision vector, constraints, cost
         Xs = [ca.SX.sym(f"X{i}", nx) for i in range(N + 1)]
@@ -157,7 +161,7 @@ class MultipleShootingOCP:
             g.append(F(Xs[i], Us[i], *theta) - Xs[i + 1])
             lbg.append(np.zeros(nx))
             ubg.append(np.zeros(nx))
-            J += stage_cost(i, Xs[i], Us[i], p_ref[:, i], extra)
+            J += stage_cost(i, Xs[i], Us[i], p_ref[:, i], {**extra, **context})
         w.append(Xs[N])
         self._x_index.append(np.arange(offset, offset + nx))
         J += terminal_cost(Xs[N], p_ref[:, N])

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from auv_lmpc.estimation.ekf import EKF_NAMES, CurrentModel, EKFSettings, ExtendedKalmanFilter
 from auv_lmpc.estimation.feedback import LatestReadings, SensorFeedback, StateEstimator
@@ -43,6 +43,14 @@ class EstimatorConfig(BaseModel):
         default=_DEFAULTS.current_model,
         description="the current's model: random-walk, or integrated-random-walk (its rate"
         " is estimated too)",
+    )
+    current_period: PositiveFloat | None = Field(
+        default=None,
+        description="harmonic current: the period of its oscillation (s)",
+    )
+    current_mean_rate_std: PositiveFloat = Field(
+        default=_DEFAULTS.current_mean_rate_std,
+        description="harmonic current: random walk of its mean (m/s per sqrt(s))",
     )
     current_rate_std: PositiveFloat = Field(
         default=_DEFAULTS.current_rate_std,
@@ -88,11 +96,27 @@ class EstimatorConfig(BaseModel):
             )
         return value
 
+    @model_validator(mode="after")
+    def _period(self) -> EstimatorConfig:
+        if self.current_model == "harmonic" and self.current_period is None:
+            raise ValueError(
+                "estimator.current_period: current_model = 'harmonic' needs the period of"
+                " the current's oscillation in seconds (e.g. 44700 for a semidiurnal tide)"
+            )
+        if self.current_model != "harmonic" and self.current_period is not None:
+            raise ValueError(
+                "estimator.current_period: only the 'harmonic' current model has a period;"
+                f" remove it or set current_model = 'harmonic' (got {self.current_model!r})"
+            )
+        return self
+
     def settings(self) -> EKFSettings:
         """The filter's tuning."""
         return EKFSettings(
             acceleration_std=self.acceleration_std,
             current_model=self.current_model,
+            current_period=self.current_period or 0.0,
+            current_mean_rate_std=self.current_mean_rate_std,
             current_rate_std=self.current_rate_std,
             current_jerk_std=self.current_jerk_std,
             current_rate_initial_std=self.current_rate_initial_std,

@@ -41,9 +41,14 @@ from auv_lmpc.estimation.metrics import (
 from auv_lmpc.runner import run_scenario
 from auv_lmpc.scenario import Scenario, ScenarioError
 
-CONSISTENCY_FRACTION = 0.90
-"""The verdict "consistent": at least this fraction of the instants after ``settle`` lie
-inside the 95 % band (95 % expected; the instants of one run are correlated)."""
+CONSISTENCY_FRACTION = 0.95
+"""The verdict "consistent": at least this fraction of the judged instants (after
+``settle``) lie inside the 95 % band, for the full NEES and for every block of
+:data:`~auv_lmpc.estimation.metrics.NEES_BLOCKS`. A filter that is exactly consistent
+puts 95 % of the instants inside *on average* (the band is the 95 % interval of the
+run-averaged NEES at one instant), so it meets this criterion only about half the time;
+meeting it reliably asks for the averaged NEES near the middle of the band at nearly
+every instant (``docs/estimation.md``)."""
 
 
 @dataclass(frozen=True)
@@ -93,8 +98,12 @@ class ConsistencyResult:
 
     @property
     def consistent(self) -> bool:
-        """Whether at least :data:`CONSISTENCY_FRACTION` of the judged instants are inside."""
-        return self.fraction_inside >= CONSISTENCY_FRACTION
+        """Whether at least :data:`CONSISTENCY_FRACTION` of the judged instants are inside
+        the band, for the full NEES and for every block."""
+        blocks = self.block_figures().values()
+        return self.fraction_inside >= CONSISTENCY_FRACTION and all(
+            b["inside"] >= CONSISTENCY_FRACTION for b in blocks
+        )
 
     def block_figures(self) -> dict[str, dict[str, float]]:
         """Per block of :data:`NEES_BLOCKS`: its band, the time average of its run-averaged
@@ -130,7 +139,9 @@ class ConsistencyResult:
             "nees_fraction_above_band": float(np.mean(avg > self.band[1])),
             "nees_fraction_below_band": float(np.mean(avg < self.band[0])),
             "consistent": self.consistent,
-            "consistency_criterion": f"fraction inside >= {CONSISTENCY_FRACTION:g}",
+            "full_consistent": self.fraction_inside >= CONSISTENCY_FRACTION,
+            "consistency_criterion": f"fraction inside >= {CONSISTENCY_FRACTION:g}, full NEES"
+            " and every block",
             "blocks": self.block_figures(),
             **{f"rmse_{k}_mean": float(v.mean()) for k, v in self.rmse.items()},
             **{f"rmse_{k}_max": float(v.max()) for k, v in self.rmse.items()},

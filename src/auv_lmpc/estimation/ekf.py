@@ -11,13 +11,17 @@ an offset (Pannocchia & Rawlings 2003; Maeder, Borrelli & Morari 2009)::
   absorbs model error (added mass, damping) and unmodelled forces;
 * ``b_g``: the gyro's bias (rad/s), seen only by the yaw-rate sensor;
 * with ``current_model = "integrated-random-walk"``, also ``a_c = dV_c/dt = [a_x, a_y]``
-  (m/s^2), appended as ``z[12:14]``.
+  (m/s^2), appended as ``z[12:14]``; with ``"harmonic"``, ``a_c`` and the current's mean
+  ``V_m = [V_mx, V_my]`` (m/s), appended as ``z[12:14]`` and ``z[14:16]``.
 
 The vehicle part follows **the same model function** as the plant and the predictor,
 :func:`auv_lmpc.vehicle.state_derivative` with ``current = V_c`` and ``tau_ext = b``; the
 biases are random walks. The current is either a random walk (``V_c' = w``, the default)
 or an integrated random walk (``V_c' = a_c + w``, ``a_c' = w_a``: a current that drifts at
-a rate that itself changes slowly, e.g. a tidal or wave-period current); in the latter the
+a rate that itself changes slowly), or a harmonic current of a known period ``P``
+(``V_c' = a_c + w``, ``a_c' = -(2 pi / P)^2 (V_c - V_m) + w_a``, ``V_m' = w_m``: a mean
+current plus an oscillation of that period, as a tidal, inertial or internal-wave current,
+whose phase and amplitude are estimated); with a rate state the
 vehicle part also carries the term ``R^T a_c`` of ``nu' `` that an accelerating current
 adds (the plant's :class:`~auv_lmpc.plant.Disturbances` ``current_rate``), so the filter's
 model is the plant's model. The model is integrated with RK4 (steps of at most
@@ -67,8 +71,11 @@ EKF_NAMES = (*STATE_NAMES, *DISTURBANCE_NAMES, "b_g")
 """The components of the EKF's state ``z``."""
 NZ = len(EKF_NAMES)
 CURRENT_RATE_NAMES = ("Vc_rate_x", "Vc_rate_y")
-"""The current's rate ``a_c`` (m/s^2): estimated by the integrated-random-walk model."""
-CurrentModel = Literal["random-walk", "integrated-random-walk"]
+"""The current's rate ``a_c`` (m/s^2): estimated by the integrated-random-walk and the
+harmonic model."""
+CURRENT_MEAN_NAMES = ("Vc_mean_x", "Vc_mean_y")
+"""The harmonic current's mean ``V_m`` (m/s)."""
+CurrentModel = Literal["random-walk", "integrated-random-walk", "harmonic"]
 
 _ROWS = {"position": (0, 1), "heading": (2,), "velocity": (3, 4), "yaw_rate": (5,)}
 """The state components each sensor reads (the yaw-rate reading also carries ``b_g``)."""
@@ -82,14 +89,18 @@ class EKFSettings:
     ----------
     acceleration_std : white acceleration noise on ``[u, v, r]`` (m/s^2, m/s^2, rad/s^2
         per sqrt(Hz)): the model's error between readings
-    current_model : ``"random-walk"`` (``V_c' = w``) or ``"integrated-random-walk"``
-        (``V_c' = a_c + w``, ``a_c' = w_a``; two more states)
+    current_model : ``"random-walk"`` (``V_c' = w``), ``"integrated-random-walk"``
+        (``V_c' = a_c + w``, ``a_c' = w_a``; two more states) or ``"harmonic"``
+        (``a_c' = -(2 pi / current_period)^2 (V_c - V_m) + w_a``, ``V_m' = w_m``; four more)
+    current_period : the harmonic current's period (s; harmonic only)
+    current_mean_rate_std : intensity of ``w_m`` on each component of ``V_m`` (m/s per
+        sqrt(s); harmonic only)
     current_rate_std : intensity of ``w``, the white noise on each current component's
         rate (m/s per sqrt(s))
     current_jerk_std : intensity of ``w_a`` on each component of ``a_c`` (m/s^2 per
-        sqrt(s); integrated random walk only)
+        sqrt(s); integrated random walk and harmonic)
     current_rate_initial_std : prior standard deviation of ``a_c`` (m/s^2; integrated
-        random walk only)
+        random walk and harmonic; ``V_m``'s prior is that of ``V_c``)
     force_bias_rate_std : random-walk intensity of ``b`` (N, N, N m per sqrt(s))
     gyro_bias_rate_std : random-walk intensity of ``b_g`` (rad/s per sqrt(s))
     initial_std : prior standard deviation of each component of ``z``
@@ -102,6 +113,8 @@ class EKFSettings:
 
     acceleration_std: tuple[float, float, float] = (0.05, 0.05, 0.05)
     current_model: CurrentModel = "random-walk"
+    current_period: float = 0.0
+    current_mean_rate_std: float = 1e-3
     current_rate_std: float = 0.01
     current_jerk_std: float = 1e-3
     current_rate_initial_std: float = 0.01
@@ -119,6 +132,8 @@ class EKFSettings:
         """The components of ``z`` under this current model."""
         if self.current_model == "integrated-random-walk":
             return (*EKF_NAMES, *CURRENT_RATE_NAMES)
+        if self.current_model == "harmonic":
+            return (*EKF_NAMES, *CURRENT_RATE_NAMES, *CURRENT_MEAN_NAMES)
         return EKF_NAMES
 
     def process_intensity(self) -> np.ndarray:
@@ -129,12 +144,15 @@ class EKFSettings:
         q[6:8] = self.current_rate_std**2
         q[8:11] = np.square(self.force_bias_rate_std)
         q[11] = self.gyro_bias_rate_std**2
-        q[12:] = self.current_jerk_std**2
+        q[12:14] = self.current_jerk_std**2
+        q[14:16] = self.current_mean_rate_std**2
         return q
 
     def prior_std(self) -> np.ndarray:
         """Prior standard deviation of every component of ``z``."""
-        extra = [self.current_rate_initial_std] * (len(self.names) - NZ)
+        extra = [self.current_rate_initial_std] * min(2, len(self.names) - NZ)
+        if self.current_model == "harmonic":
+            extra += list(self.initial_std[6:8])
         return np.array([*self.initial_std, *extra], dtype=float)
 
 
@@ -159,6 +177,13 @@ class ExtendedKalmanFilter:
         h: Any = ca.SX.sym("h")
         B = ca.DM(params.B)
         drifting = nz > NZ
+        harmonic = settings.current_model == "harmonic"
+        if harmonic and not (np.isfinite(settings.current_period) and settings.current_period > 0):
+            raise ValueError(
+                "current_model = 'harmonic' needs current_period > 0 s (the oscillation's"
+                f" period), got {settings.current_period!r}"
+            )
+        omega2 = (2.0 * np.pi / settings.current_period) ** 2 if harmonic else 0.0
 
         def f(zz: ca.SX, TT: ca.SX) -> ca.SX:
             xdot = state_derivative(params, zz[0:6], B @ TT, current=zz[6:8], tau_ext=zz[8:11])
@@ -168,7 +193,10 @@ class ExtendedKalmanFilter:
             a = zz[12:14]
             c, s = ca.cos(zz[2]), ca.sin(zz[2])
             xdot = xdot + ca.vertcat(0, 0, 0, c * a[0] + s * a[1], -s * a[0] + c * a[1], 0)
-            return ca.vertcat(xdot, a, ca.SX.zeros(nz - 8))
+            if not harmonic:
+                return ca.vertcat(xdot, a, ca.SX.zeros(nz - 8))
+            a_dot = -omega2 * (zz[6:8] - zz[14:16])
+            return ca.vertcat(xdot, a, ca.SX.zeros(4), a_dot, ca.SX.zeros(2))
 
         z_next = rk4_step(f, z, T, h)
         self._step = ca.Function(
@@ -268,6 +296,7 @@ class ExtendedKalmanFilter:
 
 
 __all__ = [
+    "CURRENT_MEAN_NAMES",
     "CURRENT_RATE_NAMES",
     "DISTURBANCE_NAMES",
     "EKF_NAMES",
