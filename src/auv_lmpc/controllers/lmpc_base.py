@@ -51,7 +51,7 @@ import numpy as np
 from auv_lmpc._backend import dot, matvec
 from auv_lmpc.allocation import ThrustAllocator
 from auv_lmpc.backstepping import BacksteppingLaw, BacksteppingOutput, lyapunov_value
-from auv_lmpc.controllers.base import ControlStep, Prediction, StepStatus
+from auv_lmpc.controllers.base import ControlStep, Prediction, StepStatus, checked_disturbance
 from auv_lmpc.controllers.contraction import (
     CONTRACTION_FORMS,
     SAMPLED_TOL_ABS,
@@ -397,9 +397,8 @@ class LMPCBase:
         self._u0 = slice(int(self.ocp._u_index[0][0]), int(self.ocp._u_index[0][-1]) + 1)
         self._w: np.ndarray | None = None
         self._T_prev = np.zeros(params.n_thrusters)
-        self.last_prediction: Prediction | None = None
-        """The horizon predicted at the last solve (``None`` before it, or if the solver
-        returned no answer)."""
+        self._last: tuple[StepProblem, np.ndarray | None, StepStatus] | None = None
+        self._last_prediction: Prediction | None = None
 
     # ------------------------------------------------------------------ interface
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
@@ -410,13 +409,30 @@ class LMPCBase:
         self._disturbance = np.zeros(N_DISTURBANCE)
         self._forget()
 
+    @property
+    def last_prediction(self) -> Prediction | None:
+        """The horizon predicted at the last solve (``None`` before it, or if the solver
+        returned no answer); built from the last step's answer when first read (a closed
+        loop that never reads it does not pay for it)."""
+        if self._last is not None:
+            self._last_prediction = self._prediction(*self._last)
+            self._last = None
+        return self._last_prediction
+
+    @last_prediction.setter
+    def last_prediction(self, value: Prediction | None) -> None:
+        self._last, self._last_prediction = None, value
+
     def set_disturbance(self, disturbance: np.ndarray) -> None:
         """The estimated ``[V_x, V_y, b_u, b_v, b_r]`` used from the next step on (ignored
-        unless ``offset_free``)."""
-        d = np.asarray(disturbance, dtype=float).reshape(-1)
-        if d.size != N_DISTURBANCE or not np.all(np.isfinite(d)):
-            raise ValueError(f"the disturbance must be {N_DISTURBANCE} finite numbers, got {d}")
-        self._disturbance = d.copy()
+        unless ``offset_free``).
+
+        Raises
+        ------
+        DisturbanceError
+            If it is not five finite numbers (the previous disturbance is kept).
+        """
+        self._disturbance = checked_disturbance(disturbance)
 
     @property
     def disturbance(self) -> np.ndarray | None:
@@ -493,7 +509,7 @@ class LMPCBase:
     ) -> ControlStep:
         """Check the answer, apply ``T_0`` or fall back to ``T_h``, and record the step."""
         T_apply, status = self.check(problem, outcome)
-        self.last_prediction = self._prediction(problem, outcome.w, status)
+        self._last = (problem, outcome.w, status)  # last_prediction, built when read
         if status is StepStatus.OPTIMAL:
             self._w = outcome.w
         else:

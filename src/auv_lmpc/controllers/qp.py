@@ -28,7 +28,7 @@ Three layouts of the same QP (``docs/performance.md`` has the measurements):
 
 Each is built once into a single CasADi function ``w_new = iterate(w̄, p)`` (QP data,
 conic solve and the map back to the OCP's ``w``), so a real-time iteration costs one
-call from Python.
+call from Python (on bound buffers, :mod:`auv_lmpc.casadi_buffer`).
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.controllers.ocp import NX, TrackingOCP
 
 CONDENSED_SOLVERS = ("daqp", "qpoases")
@@ -151,6 +152,12 @@ class _OCPPieces:
             centre = p[k + nu + 1 : k + 2 * nu + 1]
             self.first_lb = ca.fmax(self.first_lb, centre - ocp.tube)
             self.first_ub = ca.fmin(self.first_ub, centre + ocp.tube)
+        # Offset-free: the input cost is ||T_i - T_w||_R^2, a linear term -2 R T_w per stage.
+        self.q_input = (
+            -2 * ca.DM(Rd) * ocp.input_target(self.x0, p_theta[0])
+            if ocp.input_target is not None
+            else None
+        )
 
 
 class QPIteration:
@@ -193,10 +200,10 @@ class QPIteration:
     def _evaluate(self, w_bar: np.ndarray, p: np.ndarray, shifted: bool) -> Any:
         """One QP iteration (may raise whatever CasADi or the conic raises)."""
         if self._split is None:
-            fun = self._iterate_shifted if shifted else self.iterate
+            fun = self._calls[1] if shifted else self._calls[0]
             if fun is None:
                 raise ValueError("shifted=True needs the shift function at construction")
-            w = fun(w_bar, p)
+            w = fun(w_bar, p)[0]
         else:
             data, conic, build_w = self._split
             if shifted:
@@ -262,6 +269,11 @@ class QPIteration:
             self._iterate_shifted = ca.Function(
                 f"iterate_shifted_{tag}", [wb, pp], [graph(shift(wb, *ocp.shift_arguments(pp)))]
             )
+        # Evaluated on bound buffers: no conversion per call (same code, same bits).
+        self._calls = (
+            BufferedFunction(self.iterate),
+            None if self._iterate_shifted is None else BufferedFunction(self._iterate_shifted),
+        )
 
 
 class CondensedQP(QPIteration):
@@ -294,6 +306,8 @@ class CondensedQP(QPIteration):
         WS = ca.mtimes(ca.DM(ca.Sparsity.diag(W.size), 2 * W), S_all)
         H = ca.mtimes(S_all.T, WS) + ca.DM(np.diag(np.tile(2 * pc.R, N)))
         q = ca.mtimes(WS.T, s_all - ca.vec(pc.ref[:, 1:]))
+        if pc.q_input is not None:
+            q = q + ca.repmat(pc.q_input, N, 1)
         D = np.zeros(((N - 1) * nu, n_u))  # -dT <= T_k - T_{k-1} <= dT   (9e)
         for k in range(1, N):
             D[(k - 1) * nu : k * nu, k * nu : (k + 1) * nu] = np.eye(nu)
@@ -360,6 +374,8 @@ class StageQP(QPIteration):
                 q[x_of[k] : x_of[k] + NX] = -2 * W * pc.ref[:, k]
             if k < N:
                 h_diag[u_of[k] : u_of[k] + nu] = 2 * pc.R
+                if pc.q_input is not None:
+                    q[u_of[k] : u_of[k] + nu] = pc.q_input
         H = ca.SX(ca.DM(ca.Sparsity.diag(n_z), h_diag))
         n_a = sum(nxs[1:]) + sum(ngs)
         A = ca.SX(n_a, n_z)
