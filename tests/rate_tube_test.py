@@ -104,9 +104,13 @@ def test_proven_move_bounds_one_sample_flows(tube_setup) -> None:  # type: ignor
         T_star = P.B_pinv @ sets.law.evaluate(state, ref, 0).tau
         d0 = c * rng.choice([-1.0, 1.0], size=4)
         T = T_star + d0
-        nxt = integrate_hold(plant, float(x[0]), state, T, delta)
-        ref1 = sets.reference.evaluate([x[0] + delta])
-        out = sets.law.evaluate(nxt, ref1, 0)
+        path, t = state, float(x[0])
+        for _ in range(5):  # the whole sample must stay in E_rhobar, not only its end
+            path = integrate_hold(plant, t, path, T, delta / 5)
+            t += delta / 5
+            out = sets.law.evaluate(path, sets.reference.evaluate([t]), 0)
+            if row.rho_bar < out.V:
+                break
         if row.rho_bar < out.V:
             continue
         kept += 1
