@@ -2,20 +2,28 @@
 
 Decision vector ``w = [X_0, T_0, X_1, T_1, ..., T_{N-1}, X_N]`` (stage-interleaved, so
 structure-exploiting solvers can see the stages), parameters
-``p = [x0, T_prev, x_ref(0..N), c, d]``:
+``p = [x0, T_prev, x_ref(0..N), c, d]`` (then ``T_c``, with the candidate tube):
 
-* cost  ``sum_i ||X_i - x_ref,i||_Q^2 + ||T_i||_R^2 + ||X_N - x_ref,N||_P^2``  (9a)
+* cost  ``sum_i ||X_i - x_ref,i||_Q^2 + ||T_i - T_w||_R^2 + ||X_N - x_ref,N||_P^2``  (9a),
+  ``T_w = 0`` unless offset-free
 * ``X_0 = x0`` (9c) and ``X_{i+1} = F_RK4(X_i, T_i)`` (9b)
 * ``|T_i| <= T_max`` as variable bounds (9d)
 * ``|T_i - T_{i-1}| <= dT_max`` with ``T_{-1} = T_prev`` (9e)
 * ``c^T T_0 <= d`` — the contraction constraint (9f), linear in ``T_0`` because
   ``V_dot`` is affine in ``tau`` (``c = B^T R^T s`` normalised, ``d = c^T T_h``); or, in
   its sampled-data form, ``V(t_1, X_1) <= d`` with ``d = V(t_1, F(x0, T_h))``
-  (:mod:`auv_lmpc.controllers.contraction`).
+  (:mod:`auv_lmpc.controllers.contraction`);
+* with ``candidate_tube = c_T``: ``|T_0 - T_c|_inf <= c_T``, ``T_c = T_h`` the candidate
+  (``docs/theory.md`` §7.5; feasible by construction, ``T_0 = T_h``).
 
 Offset-free (``disturbance=True``): the predictor is the same model function with the
 estimated disturbance ``theta = [V_x, V_y, b_u, b_v, b_r]`` as its ``current`` and
-``tau_ext``; ``theta`` is the last entry of ``p``.
+``tau_ext``; ``theta`` is the last entry of ``p``. The input cost is then taken from the thrust
+``T_w = B^+ (-w(x0, theta))`` that cancels the disturbance's force at ``x0``
+(:func:`~auv_lmpc.vehicle.disturbance_force`): the offset-free input target of Pannocchia
+& Rawlings (2003), so that holding the vehicle against a current costs nothing more than
+on the nominal model (with ``||T_i||_R^2`` the optimum trades a tracking offset for the
+thrust the current needs).
 
 The problem is built once; per step only ``p`` and the initial guess change.
 """
@@ -31,7 +39,7 @@ import numpy as np
 from auv_lmpc.controllers.transcription import MultipleShootingOCP, NextStateRow
 from auv_lmpc.integrators import rk4_step
 from auv_lmpc.limits import InputLimits
-from auv_lmpc.vehicle import VehicleParams, state_derivative
+from auv_lmpc.vehicle import VehicleParams, disturbance_force, state_derivative
 
 NX = 6
 N_DISTURBANCE = 5
@@ -78,6 +86,9 @@ class TrackingOCP(MultipleShootingOCP):
         Predict with an estimated disturbance ``theta`` (offset-free MPC): ``F(x, T, theta)``
         integrates :func:`~auv_lmpc.vehicle.state_derivative` with ``current = theta[0:2]``
         and ``tau_ext = theta[2:5]``.
+    candidate_tube
+        ``c_T`` (N): the first move within ``c_T`` of the parameter ``T_c`` per thruster;
+        ``None``: no such row.
     """
 
     def __init__(
@@ -92,6 +103,7 @@ class TrackingOCP(MultipleShootingOCP):
         contraction_row: NextStateRow | None = None,
         rk4_substeps: int = 1,
         disturbance: bool = False,
+        candidate_tube: float | None = None,
     ) -> None:
         self.params = params
         self.disturbance = disturbance
@@ -112,9 +124,17 @@ class TrackingOCP(MultipleShootingOCP):
         F = ca.Function("F_rk4", [x, T, *theta], [x_next]).expand()
 
         Q, R, P = (ca.DM(np.asarray(v, dtype=float)) for v in (weights.Q, weights.R, weights.P))
+        # Offset-free: the thrust that cancels the disturbance's force at x0 is not charged.
+        self.input_target: ca.Function | None = None
+        if disturbance:
+            w = disturbance_force(params, x, theta[0][0:2], theta[0][2:5])
+            T_w = ca.DM(params.B_pinv) @ (-w)
+            self.input_target = ca.Function("T_w", [x, theta[0]], [T_w]).expand()
 
         def stage_cost(i: int, X: Any, U: Any, x_ref: Any, extra: dict[str, Any]) -> Any:
             err = X - x_ref
+            if self.input_target is not None:
+                U = U - self.input_target(extra["x0"], extra["theta"])
             return ca.sum1(Q * err**2) + ca.sum1(R * U**2)
 
         def terminal_cost(X: Any, x_ref: Any) -> Any:
@@ -131,6 +151,7 @@ class TrackingOCP(MultipleShootingOCP):
             contraction=contraction,
             model_parameters=N_DISTURBANCE if disturbance else 0,
             contraction_row=contraction_row,
+            first_move_tube=candidate_tube,
             state_name="x",
             input_name="T",
             reference_name="x_ref",
@@ -144,7 +165,9 @@ class TrackingOCP(MultipleShootingOCP):
         c: np.ndarray,
         d: float,
         disturbance: np.ndarray | None = None,
+        centre: np.ndarray | None = None,
     ) -> np.ndarray:
         """Stack the parameter vector; ``x_ref`` has shape ``(N + 1, 6)``; ``disturbance``
-        (offset-free OCP only) is ``[V_x, V_y, b_u, b_v, b_r]``."""
-        return self.stack_parameters(x0, T_prev, x_ref, c, d, theta=disturbance)
+        (offset-free OCP only) is ``[V_x, V_y, b_u, b_v, b_r]``; ``centre`` (with
+        ``candidate_tube`` only) the tube's centre ``T_c``."""
+        return self.stack_parameters(x0, T_prev, x_ref, c, d, theta=disturbance, centre=centre)
