@@ -33,6 +33,21 @@ def case1() -> Scenario:
 
 
 @pytest.fixture(scope="session")
+def coupled_bluerov2(tmp_path_factory: pytest.TempPathFactory) -> Scenario:
+    """``bluerov2-case1`` on a BlueROV2 with its centre of gravity 3 cm forward: a fully
+    actuated vehicle with a coupled inertia (``M_{v r} = m x_g``)."""
+    import tomli_w
+
+    vehicle = load_vehicle("bluerov2").model_dump(mode="json", exclude_none=True)
+    vehicle["rigid_body"]["x_g"] = 0.03
+    path = tmp_path_factory.mktemp("coupled") / "coupled.toml"
+    path.write_text(tomli_w.dumps(vehicle))
+    data = load_scenario("bluerov2-case1").model_dump(mode="json", exclude_none=True)
+    data["vehicle"] = {"model": str(path)}
+    return Scenario.model_validate(data)
+
+
+@pytest.fixture(scope="session")
 def case_runs() -> dict[str, RunOutput]:
     """The dynamic LMPC on the seed's Case 1 and Case 2 (40 s each), run once."""
     return {name: run_scenario(load_scenario(name)) for name in ("case1", "case2")}

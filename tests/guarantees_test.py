@@ -131,3 +131,41 @@ def test_delta_window_brackets_where_the_sampled_statement_holds() -> None:
     assert outcome[w["largest_delta_fails_s"]] is False
     with pytest.raises(ROAError, match="0 < lo < hi"):
         delta_window(variant("case1"), 0.7, tiny, lo=0.3, hi=0.2)
+
+
+def test_decay_rate_and_tolerated_force_use_the_full_inertia(coupled_bluerov2) -> None:
+    """A 2-DOF case with a known answer: on the BlueROV2 with x_g = 3 cm, give sway and yaw
+    the same rate a = Kd_i / M_ii (no linear damping there). The coupled pair then decays
+    at a / (1 + c), c = |M_vr| / sqrt(M_v M_r) — 11 % below a, which the diagonal formula
+    returns. The law's own V_dot(tau_h) attains -2 gamma V along the slow eigenvector (the
+    reference at rest, sigma small, so D(nu) = D_0) and never exceeds it at random points;
+    the diagonal gamma is violated there. The tolerated force uses lambda_min(M)."""
+    from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
+    from auv_lmpc.guarantees import tolerated_force
+    from auv_lmpc.reference import ReferenceSample
+
+    p = coupled_bluerov2.vehicle_params
+    M = p.M
+    assert p.linear_damping.Y_v == p.linear_damping.N_r == 0.0
+    a = 1.0 / M[1, 1]
+    gains = BacksteppingGains(Kd=(1.0, 1.0, a * M[2, 2]))
+    c = abs(M[1, 2]) / np.sqrt(M[1, 1] * M[2, 2])
+    gamma = decay_rate(p, gains)
+    assert gamma == pytest.approx(a / (1.0 + c), rel=1e-9)
+    assert c > 0.1 and (1.0 + 13.7) / M[0, 0] > a  # surge and Lambda = 1 are faster
+    law = BacksteppingLaw(p, gains)
+    z3 = np.zeros((1, 3))
+    rest = ReferenceSample(np.zeros(1), z3, z3, z3, z3, z3)
+    sigma = 1e-7 * np.array([0.0, np.sqrt(M[2, 2]), np.sign(M[1, 2]) * np.sqrt(M[1, 1])])
+    out = law.evaluate(np.concatenate([np.zeros(3), sigma]), rest, 0)
+    assert -out.V_dot(out.tau) / (2.0 * out.V) == pytest.approx(gamma, rel=1e-4)
+    assert out.V_dot(out.tau) > -2.0 * a * out.V  # the diagonal's gamma = a fails here
+    rng = np.random.default_rng(2)
+    ref = coupled_bluerov2.build_reference().evaluate([5.0])
+    for _ in range(200):
+        x = np.concatenate([ref.eta_d[0] + rng.normal(size=3) * 0.2, rng.normal(size=3) * 0.3])
+        out = law.evaluate(x, ref, 0)
+        assert out.V_dot(out.tau) <= -2.0 * gamma * out.V * (1.0 - 1e-9)
+    lam_min = np.linalg.eigvalsh(M).min()
+    assert tolerated_force(p, gamma, 2.0) == pytest.approx(gamma * np.sqrt(4.0 * lam_min))
+    assert tolerated_force(p, gamma, 2.0) < gamma * np.sqrt(4.0 * min(p.M_diag))

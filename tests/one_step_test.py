@@ -23,6 +23,14 @@ def certificate_case() -> tuple[object, object, OneStepMap]:
     return sc, ctrl, zmap
 
 
+@pytest.fixture(scope="module")
+def coupled_case(coupled_bluerov2: object) -> tuple[object, object, OneStepMap]:
+    """The coupled-inertia BlueROV2 (x_g = 3 cm): its coordinates need the full M."""
+    ctrl = coupled_bluerov2.build_controller()  # type: ignore[attr-defined]
+    zmap = OneStepMap(ctrl.params, ctrl.law, ctrl.ocp.F, 40.0)
+    return coupled_bluerov2, ctrl, zmap
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), radius=st.floats(0.01, 10.0))
 def test_trust_region_max_is_the_maximum_on_the_circle(seed: int, radius: float) -> None:
@@ -41,22 +49,24 @@ def test_trust_region_max_is_the_maximum_on_the_circle(seed: int, radius: float)
     assert values.max() >= best - resolution
 
 
+@pytest.mark.parametrize(("case", "scale"), [("certificate_case", 3.0), ("coupled_case", 0.1)])
 def test_one_step_map_is_the_lmpc_predictor_under_the_auxiliary_thrust(
-    certificate_case: tuple[object, object, OneStepMap],
+    case: str, scale: float, request: pytest.FixtureRequest
 ) -> None:
     """|Z_t(w)|^2 is the sampled row's V(t + delta, F(x, T_h)) wherever tau_h is
-    attained: the map and the controller share one predictor and one V."""
-    sc, ctrl, zmap = certificate_case
-    reference = sc.build_reference()  # type: ignore[attr-defined]
-    alloc = ThrustAllocator(ctrl.params.B)  # type: ignore[attr-defined]
-    lo, hi = np.full(4, -500.0), np.full(4, 500.0)
+    attained: the map and the controller share one predictor and one V — also for a
+    coupled inertia, whose coordinates use the full M (its diagonal would fail)."""
+    sc, ctrl, zmap = request.getfixturevalue(case)
+    reference = sc.build_reference()
+    alloc = ThrustAllocator(ctrl.params.B)
+    lo, hi = np.full(4, -zmap.thrust_max), np.full(4, zmap.thrust_max)
     rng = np.random.default_rng(3)
     checked = 0
     for t in (0.7, 2.9, 4.4):
         ref = reference.evaluate([t, t + 0.2])
         for _ in range(4):
             w = rng.normal(size=6)
-            w *= rng.uniform(0.01, 3.0) / np.linalg.norm(w)
+            w *= rng.uniform(0.01, scale) / np.linalg.norm(w)
             e, sigma = zmap.error_from_coordinates(w)
             eta = ref.eta_d[0] + e
             c, s = np.cos(eta[2]), np.sin(eta[2])

@@ -197,3 +197,30 @@ def test_the_rate_function_is_the_derivative_along_the_flow_and_bounded(case1):
         assert sym.ravel() == pytest.approx(fd, rel=1e-5, abs=1e-3)
     rb = rate_bound(sets, rho=0.3, t_end=2.0, t_cell=0.5, n_e3=4, n_samples=60)
     assert np.all(rb.sampled <= rb.D) and np.all(rb.sampled > 0.0)
+
+
+def test_a_coupled_inertia_is_certified_in_its_own_coordinates(coupled_bluerov2):
+    """The BlueROV2 with x_g = 3 cm (coupled M) over its first second: the family in the
+    coordinates xi = F sigma (F^T F = M) reproduces the law, the certified level is
+    positive and below its verified counterexample (reported in sigma, on its level), and
+    every sampled point of the certified ellipsoid is attainable by the law itself."""
+    _, sets = scenario_level_sets(coupled_bluerov2, "the level is certified")
+    assert not sets.params.is_diagonal
+    fam = backstepping_family(sets, t_end=1.0)
+    assert np.all(fam.scale[2:] == 1.0)
+    lv = certify_region(
+        sets, t_end=1.0, tol=0.5, max_boxes=200, max_seconds=60.0, t_cell=0.25, n_e3=32
+    )
+    assert 0.0 < lv.rho_cert <= lv.rho_upper
+    cex = lv.counterexample
+    assert cex is not None
+    d = cex.as_dict()
+    e, sigma = np.asarray(d["e"]), np.asarray(d["sigma"])
+    assert sets.V(e, sigma) == pytest.approx(cex.V, rel=1e-9)
+    assert sets.thrust_excess(e, sigma, sets.reference.evaluate([cex.t])) > 0.0
+    rng = np.random.default_rng(5)
+    for _ in range(150):
+        z = rng.normal(size=6)
+        e, sigma = sets.point(z / np.linalg.norm(z), np.sqrt(2.0 * lv.rho_cert))
+        t = rng.uniform(0.0, 1.0)
+        assert sets.thrust_excess(e, sigma, sets.reference.evaluate([t])) <= 0.0

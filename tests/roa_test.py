@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import tomli_w
 
 from auv_lmpc.allocation import ThrustAllocator
 from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.level_sets import inertia_factor, sigma_reach
 from auv_lmpc.roa import (
     BacksteppingLevelSets,
     ROAError,
@@ -16,8 +16,7 @@ from auv_lmpc.roa import (
     initial_level,
     roa_summary,
 )
-from auv_lmpc.scenario import Scenario, load_scenario
-from auv_lmpc.vehicle import load_vehicle
+from auv_lmpc.scenario import load_scenario
 
 
 def _sets(case: str) -> tuple[BacksteppingLevelSets, float]:
@@ -114,17 +113,13 @@ def test_roa_needs_the_dynamic_lmpc():
         ROASettings(velocity="fast")
 
 
-def test_level_sets_use_the_full_inertia_of_a_coupled_vehicle(tmp_path):
+def test_level_sets_use_the_full_inertia_of_a_coupled_vehicle(coupled_bluerov2):
     """A fully actuated vehicle with a coupled M (the BlueROV2 with its centre of gravity
     3 cm forward): V of the coordinates is the law's 1/2 sigma^T M sigma with the full M,
-    and ``point`` lies on the level it is asked for."""
-    vehicle = load_vehicle("bluerov2").model_dump(mode="json", exclude_none=True)
-    vehicle["rigid_body"]["x_g"] = 0.03
-    path = tmp_path / "coupled.toml"
-    path.write_text(tomli_w.dumps(vehicle))
-    data = load_scenario("bluerov2-case1").model_dump(mode="json", exclude_none=True)
-    data["vehicle"] = {"model": str(path)}
-    sc = Scenario.model_validate(data)
+    ``point`` lies on the level it is asked for, and the level's bounding box
+    (``sigma_reach``) is reached and never exceeded — the diagonal's ``sqrt(2 rho / M_ii)``
+    is exceeded."""
+    sc = coupled_bluerov2
     p = sc.vehicle_params
     assert not p.is_diagonal and p.M[1, 2] != 0.0
     sets = BacksteppingLevelSets(
@@ -139,6 +134,17 @@ def test_level_sets_use_the_full_inertia_of_a_coupled_vehicle(tmp_path):
         z = rng.normal(size=6)
         e, sigma = sets.point(z / np.linalg.norm(z), 0.7)
         assert np.isclose(sets.V(e, sigma), 0.5 * 0.7**2, rtol=1e-10)
+    rho = 0.5 * 0.7**2
+    reach = sigma_reach(p, rho)
+    Z = rng.normal(size=(4000, 3))
+    sig = np.linalg.solve(inertia_factor(p), (0.7 * Z / np.linalg.norm(Z, axis=1)[:, None]).T)
+    assert np.all(np.abs(sig).max(axis=1) <= reach * (1 + 1e-12))
+    # the box is touched: sigma along M^-1 e_i, scaled onto the level
+    for i in range(3):
+        s_i = p.M_inv[:, i] * np.sqrt(2.0 * rho / p.M_inv[i, i])
+        assert 0.5 * s_i @ p.M @ s_i == pytest.approx(rho)
+        assert abs(s_i[i]) == pytest.approx(reach[i])
+    assert reach[2] > 1.005 * np.sqrt(2.0 * rho / p.M_diag[2])  # the diagonal's box is short
 
 
 def test_roa_on_the_bluerov2_closed_loop():

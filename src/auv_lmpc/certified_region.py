@@ -6,7 +6,10 @@ attainable zonotope as the :class:`~auv_lmpc.roa_certificate.QuadraticFamily` of
 ``R = R(psi_d(t) + e_3)`` built from the reference curve's velocity (``cos psi_d =
 x_d' / u_d``, no ``atan2``), ``nu = sigma + R^T (eta_d_dot - Lambda e)``, and ``tau_h`` from
 :func:`auv_lmpc.backstepping.law_terms` — the law's own equations, so the certificate
-and the controller share one source. Counterexamples are checked with
+and the controller share one source. For a coupled inertia the velocity coordinates are
+``xi = F sigma`` (``F^T F = M``, :func:`~auv_lmpc.level_sets.inertia_factor`), so that
+``1/2 sigma^T M sigma = 1/2 |xi|^2`` and the slices are balls again; counterexamples are
+reported in ``sigma``. Counterexamples are checked with
 :meth:`~auv_lmpc.level_sets.BacksteppingLevelSets.thrust_excess` (the law evaluated
 numerically, heading wrapped, and the allocator's margin): an independent path.
 
@@ -25,13 +28,14 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
 from auv_lmpc.backstepping import law_terms
 from auv_lmpc.feasibility import zonotope_normals
-from auv_lmpc.level_sets import BacksteppingLevelSets
+from auv_lmpc.level_sets import BacksteppingLevelSets, inertia_factor
 from auv_lmpc.reference import ReferenceCurveError, ReferenceSample
 from auv_lmpc.roa_certificate import (
     CertificateError,
@@ -42,6 +46,7 @@ from auv_lmpc.roa_certificate import (
     family_from_expressions,
     replace_fabs,
 )
+from auv_lmpc.vehicle import VehicleParams
 
 
 def parametrised_tau_h(sets: BacksteppingLevelSets) -> tuple[ca.SX, ...]:
@@ -84,27 +89,32 @@ def backstepping_family(
     Raises
     ------
     CertificateError
-        If the reference is not an SX expression of ``t`` or the vehicle's inertia is
-        not diagonal.
+        If the reference is not an SX expression of ``t``.
     """
     params, law = sets.params, sets.law
-    if not params.is_diagonal:
-        raise CertificateError("vehicle.model: the certificate assumes a diagonal inertia")
     T_max = sets.thrust_max if thrust_max is None else float(thrust_max)
     t, e3, w, tau = parametrised_tau_h(sets)[:4]
+    kp = np.asarray(law.gains.Kp[:2], dtype=float)
+    F_inv = np.linalg.inv(inertia_factor(params))
+    if params.is_diagonal:
+        scale = np.concatenate([kp, np.asarray(params.M_diag)])
+    else:  # w = (e_1, e_2, xi) with sigma = F^-1 xi: V's velocity part is 1/2 |xi|^2
+        xi = ca.SX.sym("xi", 5)
+        tau = ca.substitute(tau, w, ca.vertcat(xi[0:2], ca.DM(F_inv) @ xi[2:5]))
+        w = xi
+        scale = np.concatenate([kp, np.ones(3)])
     raw = ca.Function("tau_h", [t, e3, w], [tau])
     (tau_p,), p, abs_args = replace_fabs(raw, [t, e3, w])
     normals = zonotope_normals(params.B)
     normals = normals[: normals.shape[0] // 2]  # the other half is the negatives
     support = T_max * np.abs(normals @ params.B).sum(axis=1)
     functionals = [ca.dot(ca.DM(n), tau_p) for n in normals]
-    scale = np.concatenate([np.asarray(law.gains.Kp[:2]), np.asarray(params.M_diag)])
     k3 = float(law.gains.Kp[2])
 
     def margin(tt: float, e_3: float, ww: np.ndarray) -> float:
         ref = sets.reference.evaluate([tt])
         e_ = np.array([ww[0], ww[1], e_3])
-        return _excess(sets, e_, np.asarray(ww[2:5]), ref, T_max)
+        return _excess(sets, e_, _sigma(params, F_inv, ww), ref, T_max)
 
     return family_from_expressions(
         functionals,
@@ -120,6 +130,12 @@ def backstepping_family(
         abs_args=abs_args,
         margin=margin,
     )
+
+
+def _sigma(params: VehicleParams, F_inv: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``sigma`` of the family's coordinates ``w`` (``F^-1 xi`` for a coupled inertia)."""
+    w = np.asarray(w, dtype=float)
+    return w[2:5] if params.is_diagonal else F_inv @ w[2:5]
 
 
 def _excess(
@@ -142,6 +158,8 @@ def certify_region(
     known: list[dict[str, object]] | None = None,
     thrust_max: float | None = None,
     on_progress: Callable[[float, float, int], None] | None = None,
+    t_cell: float = 1.0,
+    n_e3: int = 8,
 ) -> CertifiedLevel:
     """Certified level of ``sets`` for every time in ``[0, t_end]``.
 
@@ -161,9 +179,13 @@ def certify_region(
         Override of ``T_max`` (N).
     on_progress
         Callback ``(rho_cert, rho_upper, boxes)``.
+    t_cell, n_e3
+        Initial partition: cells of ``t_cell`` seconds times ``n_e3`` heading-error cells.
     """
     fam = backstepping_family(sets, t_end=t_end, thrust_max=thrust_max)
     T_max = sets.thrust_max if thrust_max is None else float(thrust_max)
+    params = sets.params
+    F = inertia_factor(params)
     points: list[Counterexample] = []
     for k in known or []:
         e = np.asarray(k["e"], dtype=float)
@@ -171,18 +193,26 @@ def certify_region(
         tk = float(k["t"])  # type: ignore[arg-type]
         m = _excess(sets, e, sigma, sets.reference.evaluate([tk]), T_max)
         if m > 0.0 and abs(e[2]) < np.pi:
-            w = np.concatenate([e[:2], sigma])
+            w = np.concatenate([e[:2], sigma if params.is_diagonal else F @ sigma])
             points.append(
                 Counterexample(sets.V(e, sigma), tk, float(e[2]), w, m, "sampled estimate")
             )
-    return certify_level(
+    level = certify_level(
         fam,
         tol=tol,
         max_boxes=max_boxes,
         max_seconds=max_seconds,
         known=points,
         on_progress=on_progress,
+        t_cell=t_cell,
+        n_e3=n_e3,
     )
+    cex = level.counterexample
+    if cex is None or params.is_diagonal:
+        return level
+    # report the counterexample in sigma, as the level sets and roa.json do
+    w = np.concatenate([cex.w[:2], _sigma(params, np.linalg.inv(F), cex.w)])
+    return replace(level, counterexample=replace(cex, w=w))
 
 
 __all__ = ["CertificateError", "backstepping_family", "certify_region", "parametrised_tau_h"]

@@ -12,8 +12,9 @@ For a dynamic-LMPC scenario it reports
   and per closed loop the steps where condition (R) held and ``tau_h`` was attained;
 * the continuous-time statement [T4]: decay rate ``gamma`` of (3.8), the time constant
   ``1 / gamma`` and the constant force disturbance the set ``{V <= rho}`` tolerates,
-  ``gamma sqrt(2 rho min M_ii)`` (§9), against the largest force by which the scenario's
-  plant departs from the model along its run (:func:`auv_lmpc.guarantees.disturbance_force`);
+  ``gamma sqrt(2 rho lambda_min(M))`` (§9), both with the full inertia matrix, against the
+  largest force by which the scenario's plant departs from the model along its run
+  (:func:`auv_lmpc.guarantees.disturbance_force`);
 * the instantaneous sampled-data theorem [T5]: a sampled ``L`` and the largest
   ``delta = 2 gamma rho / L`` for which its hypothesis ``beta / gamma <= rho`` can hold;
 * the sampled-data theorem [T5s] at the scenario's own ``delta``
@@ -45,6 +46,7 @@ from auv_lmpc.guarantees import (
     decay_rate,
     disturbance_force,
     one_step_bound,
+    tolerated_force,
     vdot_time_lipschitz,
 )
 from auv_lmpc.level_sets import ROAError, dynamic_lmpc_config, scenario_level_sets
@@ -230,7 +232,7 @@ def certify_scenario(
     )
     rho = level.rho
     gamma = decay_rate(params, config.gains)
-    m_min = float(min(params.M_diag))
+    force = tolerated_force(params, gamma, rho)
     L = vdot_time_lipschitz(
         params,
         law,
@@ -327,11 +329,10 @@ def certify_scenario(
         "continuous_time": {
             "gamma_per_s": gamma,
             "time_constant_s": 1.0 / gamma,
-            "tolerated_constant_force_N": gamma * float(np.sqrt(2.0 * rho * m_min)),
+            "tolerated_constant_force_N": force,
             "disturbance_force_max_N": None if disturbance is None else disturbance[0],
             "disturbance_force_max_inside_level_N": None if disturbance is None else disturbance[1],
-            "robustness_remark_applies": disturbance is not None
-            and disturbance[1] <= gamma * float(np.sqrt(2.0 * rho * m_min)),
+            "robustness_remark_applies": disturbance is not None and disturbance[1] <= force,
         },
         "instantaneous_theorem_T5": {
             "L_sampled_W_per_s": L,

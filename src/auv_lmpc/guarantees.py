@@ -42,6 +42,7 @@ import numpy as np
 from auv_lmpc.allocation import ThrustAllocator
 from auv_lmpc.backstepping import BacksteppingLaw
 from auv_lmpc.controllers.contraction import SAMPLED_TOL_ABS, SAMPLED_TOL_REL, SampledContraction
+from auv_lmpc.level_sets import inertia_factor
 from auv_lmpc.one_step import OneStepMap
 from auv_lmpc.plant import DynamicPlant, integrate_hold
 from auv_lmpc.reference import Reference
@@ -370,8 +371,11 @@ def disturbance_force(scenario: Any, result: SimulationResult, rho: float | None
 
 def decay_rate(params: VehicleParams, gains: Any) -> float:
     """``gamma`` of ``docs/theory.md`` (3.8): ``V_dot(x, tau_h) <= -2 gamma V``, with
-    ``gamma = min(min Lambda, (min(Kd_x, Kd_y) + D0_i) / M_i (i = x, y),
-    (Kd_psi + D0_psi) / M_psi)``.
+    ``gamma = min(min Lambda, lambda_min(M^-1 (K + D0)))``: ``K = diag(k, k, Kd_psi)``,
+    ``k = min(Kd_x, Kd_y)`` (``R^T Kd R >= K`` for every heading) and ``D0`` the symmetric
+    part of the linear damping, the smallest generalised eigenvalue of ``(K + D0, M)``.
+    For a diagonal ``M`` and ``D0`` this is ``min((K_i + D0_i) / M_i)``; a coupled ``M``
+    gets the full matrix (its diagonal would overstate ``gamma``).
 
     Examples
     --------
@@ -380,13 +384,33 @@ def decay_rate(params: VehicleParams, gains: Any) -> float:
     >>> round(decay_rate(load_vehicle("falcon"), BacksteppingGains()), 3)  # sway
     0.062
     """
-    lin = params.linear_damping
-    D0 = np.array([lin.X_u, lin.Y_v, lin.N_r])
-    M = np.asarray(params.M_diag, dtype=float)
+    D0 = np.asarray(params.linear_damping.matrix, dtype=float)
     # s^T Kd s = sigma^T R^T Kd R sigma: R mixes surge and sway only, so the horizontal
     # channels get min(Kd_x, Kd_y) and yaw its own Kd_psi.
     kd = np.array([min(gains.Kd[:2]), min(gains.Kd[:2]), gains.Kd[2]])
-    return float(min(min(gains.Lambda), float(np.min((kd + D0) / M))))
+    # lambda_min(F^-T (K + D0) F^-1), F^T F = M: sigma^T (K + D0) sigma >= it sigma^T M sigma
+    F_inv = np.linalg.inv(inertia_factor(params))
+    A = F_inv.T @ (np.diag(kd) + 0.5 * (D0 + D0.T)) @ F_inv
+    return float(min(min(gains.Lambda), float(np.linalg.eigvalsh(0.5 * (A + A.T)).min())))
+
+
+def tolerated_force(params: VehicleParams, gamma: float, rho: float) -> float:
+    """The constant force disturbance (Euclidean norm; N) under which ``{V <= rho}`` stays
+    invariant (``docs/theory.md`` §9): ``gamma sqrt(2 rho lambda_min(M))``.
+
+    On ``V = rho``, ``V_dot <= -2 gamma rho + |sigma| |d|`` and ``|sigma| <= sqrt(2 rho /
+    lambda_min(M))`` (equality along ``M``'s softest direction), so ``V_dot < 0`` there for
+    ``|d|`` below this force. For a diagonal ``M``, ``lambda_min(M) = min M_ii``; a coupled
+    ``M`` has a smaller ``lambda_min`` and tolerates less.
+
+    Examples
+    --------
+    >>> from auv_lmpc.vehicle import load_vehicle
+    >>> round(tolerated_force(load_vehicle("falcon"), 1.0, 0.5), 3)  # sqrt(M_psi = 29.0)
+    5.385
+    """
+    lam_min = float(np.linalg.eigvalsh(np.asarray(params.M, dtype=float)).min())
+    return float(gamma) * float(np.sqrt(2.0 * float(rho) * lam_min))
 
 
 def vdot_time_lipschitz(
@@ -429,5 +453,6 @@ __all__ = [
     "disturbance_force",
     "envelope_bound",
     "one_step_bound",
+    "tolerated_force",
     "vdot_time_lipschitz",
 ]

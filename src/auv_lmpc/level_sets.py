@@ -61,6 +61,40 @@ class LevelSetEstimate:
     worst: dict[str, Any]
 
 
+def inertia_factor(params: VehicleParams) -> np.ndarray:
+    """The upper-triangular ``F`` with ``F^T F = M`` (``F = L^T``, ``M = L L^T`` by Cholesky):
+    ``sigma^T M sigma = |F sigma|^2``, so ``F sigma`` are the coordinates in which the
+    velocity part of a level set ``{V <= rho}`` is a ball. ``diag(sqrt(M_ii))`` for a
+    diagonal ``M``; a coupled ``M`` (``x_g != 0``, off-diagonal added mass) gets the full
+    factor, never its diagonal.
+
+    Examples
+    --------
+    >>> from auv_lmpc.vehicle import load_vehicle
+    >>> F = inertia_factor(load_vehicle("falcon"))
+    >>> [round(float(v), 3) for v in np.diag(F)], bool(np.count_nonzero(F - np.diag(np.diag(F))))
+    ([16.84, 24.356, 5.385], False)
+    """
+    if params.is_diagonal:
+        return np.diag(np.sqrt(np.asarray(params.M_diag, dtype=float)))
+    return np.linalg.cholesky(np.asarray(params.M, dtype=float)).T
+
+
+def sigma_reach(params: VehicleParams, rho: float) -> np.ndarray:
+    """``max |sigma_i|`` on ``{1/2 sigma^T M sigma <= rho}``: ``sqrt(2 rho (M^-1)_ii)``, the
+    half-widths of the ellipsoid's bounding box (``sqrt(2 rho / M_ii)`` only for a diagonal
+    ``M``; a coupled ``M`` reaches further, ``(M^-1)_ii >= 1 / M_ii``).
+
+    Examples
+    --------
+    >>> from auv_lmpc.vehicle import load_vehicle
+    >>> p = load_vehicle("falcon")
+    >>> bool(np.allclose(sigma_reach(p, 2.0), np.sqrt(4.0 / np.asarray(p.M_diag))))
+    True
+    """
+    return np.sqrt(2.0 * float(rho) * np.diag(np.asarray(params.M_inv, dtype=float)))
+
+
 class ROAError(ValueError):
     """The scenario has no region of attraction to estimate (e.g. not a dynamic LMPC)."""
 
@@ -108,9 +142,10 @@ class BacksteppingLevelSets:
         self._Lambda = np.asarray(law.gains.Lambda, dtype=float)
         self._M = np.asarray(params.M_diag, dtype=float)
         # a coupled M (x_g, off-diagonal added mass): V and its level sets use the full
-        # matrix, sigma = radius L^-T z with M = L L^T; a diagonal M keeps the
-        # elementwise forms below exactly
+        # matrix, sigma = radius F^-1 z with F^T F = M (inertia_factor); a diagonal M
+        # keeps the elementwise forms below exactly
         self._M_full = None if params.is_diagonal else np.asarray(params.M, dtype=float)
+        self._F = inertia_factor(params)
         self._alloc = ThrustAllocator(params.B)
 
     # ---------------------------------------------------------------- coordinates
@@ -163,8 +198,7 @@ class BacksteppingLevelSets:
         """``(e, sigma)`` on the level ``V = radius^2 / 2`` in unit direction ``z`` (6-D)."""
         e = radius * z[:3] / np.sqrt(self._Kp)
         if self._M_full is not None:
-            L = np.linalg.cholesky(self._M_full)
-            return e, radius * np.linalg.solve(L.T, z[3:])
+            return e, radius * np.linalg.solve(self._F, z[3:])
         sigma = radius * z[3:] / np.sqrt(self._M)
         return e, sigma
 
@@ -264,9 +298,7 @@ class BacksteppingLevelSets:
         x0 = np.concatenate([e0, s0, [t0]])
         # Only levels below the heading cap matter: bound each coordinate by its extent there.
         cap = 0.5 * self._Kp[2] * np.pi**2
-        # max |sigma_i| on {1/2 sigma^T M sigma <= cap} is sqrt(2 cap (M^-1)_ii)
-        m_eff = self._M if self._M_full is None else 1.0 / np.diag(np.linalg.inv(self._M_full))
-        reach = np.sqrt(2.0 * cap / np.concatenate([self._Kp, m_eff]))
+        reach = np.concatenate([np.sqrt(2.0 * cap / self._Kp), sigma_reach(self.params, cap)])
         bounds = [(-float(b), float(b)) for b in reach]
         bounds[2] = (-np.pi, np.pi)
         bounds.append((0.0, t_end))
@@ -312,5 +344,7 @@ __all__ = [
     "LevelSetEstimate",
     "ROAError",
     "dynamic_lmpc_config",
+    "inertia_factor",
     "scenario_level_sets",
+    "sigma_reach",
 ]

@@ -1,8 +1,9 @@
 """The auxiliary law's one-step map and its worst point on each level set
 (``docs/theory.md`` §7.3, hypothesis [H2] of theorem [T5s]).
 
-Write the tracking error in the coordinates ``w = (sqrt(K_p / 2) e, sqrt(M / 2) sigma)``
-in which ``W = sqrt(V) = |w|`` (:func:`auv_lmpc.backstepping.lyapunov_value`). One
+Write the tracking error in the coordinates ``w = (sqrt(K_p / 2) e, F sigma / sqrt(2))``
+(``F^T F = M``, :func:`auv_lmpc.level_sets.inertia_factor`; ``sqrt(M / 2) sigma`` for a
+diagonal ``M``) in which ``W = sqrt(V) = |w|`` (:func:`auv_lmpc.backstepping.lyapunov_value`). One
 sample of the auxiliary law held constant (zero-order hold) on the LMPC's predictor
 ``F`` maps the error at ``t`` to the error at ``t + delta``,
 
@@ -43,6 +44,7 @@ import numpy as np
 
 from auv_lmpc.allocation import ThrustAllocator
 from auv_lmpc.backstepping import BacksteppingLaw, backstepping_terms
+from auv_lmpc.level_sets import inertia_factor
 from auv_lmpc.reference import ReferenceSample
 from auv_lmpc.vehicle import VehicleParams
 
@@ -144,13 +146,22 @@ class OneStepMap:
         self.thrust_max = float(thrust_max)
         gains = law.gains
         kp = np.sqrt(0.5 * np.asarray(gains.Kp, dtype=float))
-        m = np.sqrt(0.5 * np.asarray(params.M_diag, dtype=float))
-        self._scale = np.concatenate([kp, m])
+        self._kp = kp
+        # sigma's coordinates G sigma with G^T G = M / 2: elementwise for a diagonal M, the
+        # Cholesky factor of the full M for a coupled one
+        self._G = (
+            np.diag(np.sqrt(0.5 * np.asarray(params.M_diag, dtype=float)))
+            if params.is_diagonal
+            else np.sqrt(0.5) * inertia_factor(params)
+        )
+        m = np.diag(self._G)
+        G, G_inv = ca.DM(self._G), ca.DM(np.linalg.inv(self._G))
         lam = np.asarray(gains.Lambda, dtype=float)
         w = ca.SX.sym("w", 6)
         ref0 = ca.SX.sym("ref0", 9)  # eta_d, eta_d_dot, eta_d_ddot at t
         ref1 = ca.SX.sym("ref1", 6)  # eta_d, eta_d_dot at t + delta
-        e, sigma = w[0:3] / kp, w[3:6] / m
+        e = w[0:3] / kp
+        sigma = w[3:6] / m if params.is_diagonal else G_inv @ w[3:6]
         eta_d, eta_d_dot, eta_d_ddot = ref0[0:3], ref0[3:6], ref0[6:9]
         psi = eta_d[2] + e[2]
         c, s = ca.cos(psi), ca.sin(psi)
@@ -162,7 +173,7 @@ class OneStepMap:
         _, _, sigma1, _, e1, _ = backstepping_terms(
             params, gains, X1, ref1[0:3], ref1[3:6], ca.DM.zeros(3)
         )
-        w1 = ca.vertcat(kp * e1, m * sigma1)
+        w1 = ca.vertcat(kp * e1, m * sigma1 if params.is_diagonal else G @ sigma1)
         self._fun = ca.Function(
             "one_step_map", [w, ref0, ref1], [w1, ca.jacobian(w1, w), tau]
         ).expand()
@@ -189,7 +200,7 @@ class OneStepMap:
 
     def error_coordinates(self, e: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         """``w`` of the error ``(e, sigma)``."""
-        return self._scale * np.concatenate([e, sigma])
+        return np.concatenate([self._kp * np.asarray(e), self._G @ np.asarray(sigma)])
 
     def curvature(self, w: np.ndarray, ref: ReferenceSample) -> float:
         """``sqrt(sum_i ||d^2 Z_i / d w^2||_2^2)`` at ``w``: a bound on the bilinear norm of
@@ -203,8 +214,8 @@ class OneStepMap:
 
     def error_from_coordinates(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(e, sigma)`` of the coordinates ``w``."""
-        z = np.asarray(w, dtype=float) / self._scale
-        return z[0:3], z[3:6]
+        w = np.asarray(w, dtype=float)
+        return w[0:3] / self._kp, np.linalg.solve(self._G, w[3:6])
 
     def worst_on_sphere(
         self, ref: ReferenceSample, radius: float, start: np.ndarray | None = None

@@ -41,7 +41,7 @@ import numpy as np
 
 from auv_lmpc.certified_region import parametrised_tau_h
 from auv_lmpc.interval import enclose
-from auv_lmpc.level_sets import BacksteppingLevelSets
+from auv_lmpc.level_sets import BacksteppingLevelSets, inertia_factor, sigma_reach
 from auv_lmpc.roa_certificate import EPS_ABS, EPS_REL, replace_fabs
 from auv_lmpc.vehicle import coriolis_damping_force, state_derivative
 
@@ -132,10 +132,12 @@ def rate_bound(
     """``D >= sup |d tau_h / dt|`` on ``[0, t_end] x E_rho`` over every admissible thrust
     (module docstring); cells of ``t_cell`` seconds times ``n_e3`` heading-error cells."""
     fun = tau_rate_function(sets)
-    k = np.concatenate([np.asarray(sets.law.gains.Kp[:2]), np.asarray(sets.params.M_diag)])
+    kp = np.asarray(sets.law.gains.Kp[:2], dtype=float)
     k3 = float(sets.law.gains.Kp[2])
     e3_max = min(np.pi, float(np.sqrt(2.0 * rho / k3)))
-    w_max = np.sqrt(2.0 * rho / k)
+    # the bounding box of E_rho: sigma_i reaches sqrt(2 rho (M^-1)_ii) with the full M
+    w_max = np.concatenate([np.sqrt(2.0 * rho / kp), sigma_reach(sets.params, rho)])
+    F = inertia_factor(sets.params)
     n_t = max(1, int(np.ceil(t_end / t_cell)))
     te = np.linspace(0.0, t_end, n_t + 1)
     ee = np.linspace(-e3_max, e3_max, n_e3 + 1)
@@ -161,7 +163,7 @@ def rate_bound(
         e3 = z[2] / np.sqrt(k3)
         if abs(e3) >= np.pi:
             continue
-        w = np.concatenate([z[:2], z[3:]]) / np.sqrt(k)
+        w = np.concatenate([z[:2] / np.sqrt(kp), np.linalg.solve(F, z[3:])])
         T = sets.thrust_max * rng.choice([-1.0, 1.0], size=n_T)
         tt = float(rng.uniform(h, t_end))
         x = sets.state(np.array([w[0], w[1], e3]), w[2:], sets.reference.evaluate([tt]))

@@ -385,8 +385,8 @@ def certified_level(
 ) -> tuple[CertifiedLevel | None, str | None]:
     """The certified level (:func:`auv_lmpc.certified_region.certify_region`) within
     ``seconds``, with the estimate's worst point as a known counterexample; ``(None,
-    reason)`` when it is not computed (``seconds = 0``) or not available (a coupled
-    vehicle, a spline reference)."""
+    reason)`` when it is not computed (``seconds = 0``) or not available (a spline
+    reference)."""
     from auv_lmpc.certified_region import certify_region
 
     if seconds <= 0.0:
