@@ -15,7 +15,7 @@ from auv_lmpc.guarantees import (
     disturbance_force,
     envelope_bound,
 )
-from auv_lmpc.roa import ROAError
+from auv_lmpc.roa import ROAError, ROASettings
 from auv_lmpc.runner import run_scenario
 from tests.conftest import small_t5s_bound, variant
 
@@ -101,11 +101,23 @@ def test_certify_command_writes_the_report_and_rejects_other_controllers(tmp_pat
         ({"certificate_seconds": -1.0}, "--certificate-seconds"),
         ({"certificate_seconds": float("nan")}, "--certificate-seconds"),
         ({"certificate_tol": 1.0}, "--certificate-tol"),
+        ({"certificate_cell_seconds": 0.0}, "--certificate-cell-seconds"),
+        ({"certificate_cell_seconds": float("inf")}, "--certificate-cell-seconds"),
+        ({"certificate_heading_cells": 0}, "--certificate-heading-cells"),
+        ({"certificate_heading_cells": 10**6}, "--certificate-heading-cells"),
     ):
         with pytest.raises(ROAError, match=option):
             CertifySettings(**bad)  # type: ignore[arg-type]
-    res = runner.invoke(app, ["certify", "case1", "--certificate-boxes", "0"])
-    assert res.exit_code == 2 and "--certificate-boxes" in res.output
+        with pytest.raises(ROAError, match=option):
+            ROASettings(**bad)  # type: ignore[arg-type]
+    for args, option in (
+        (["--certificate-boxes", "0"], "--certificate-boxes"),
+        (["--certificate-heading-cells", "0"], "--certificate-heading-cells"),
+    ):
+        for command in ("certify", "roa"):
+            res = runner.invoke(app, [command, "case1", *args, "--out", str(tmp_path / "x")])
+            assert res.exit_code == 2 and option in res.output, res.output
+            assert "Traceback" not in res.output
 
 
 def test_disturbance_force_is_the_plants_departure_from_the_model() -> None:

@@ -25,7 +25,7 @@ def _sets(case: str) -> tuple[BacksteppingLevelSets, float]:
     return (
         BacksteppingLevelSets(
             p,
-            BacksteppingLaw(p, sc.controller.gains),
+            BacksteppingLaw(p, sc.controller.vehicle_gains(p)),
             sc.build_reference(),
             sc.controller.limits(p).magnitude[0],
         ),
@@ -123,7 +123,7 @@ def test_level_sets_use_the_full_inertia_of_a_coupled_vehicle(coupled_bluerov2):
     p = sc.vehicle_params
     assert not p.is_diagonal and p.M[1, 2] != 0.0
     sets = BacksteppingLevelSets(
-        p, BacksteppingLaw(p, sc.controller.gains), sc.build_reference(), 40.0
+        p, BacksteppingLaw(p, sc.controller.vehicle_gains(p)), sc.build_reference(), 40.0
     )
     rng = np.random.default_rng(4)
     ref = sets.reference.evaluate([3.1])

@@ -55,7 +55,7 @@ def test_lmpc_beats_its_own_auxiliary_law(case_runs):
     from auv_lmpc.scenario import BacksteppingConfig
 
     sc = load_scenario("case1")
-    law_cfg = BacksteppingConfig(gains=sc.controller.gains)
+    law_cfg = BacksteppingConfig(gains=sc.controller.vehicle_gains(sc.vehicle_params))
     ref = sc.build_reference()
     res = simulate(
         DynamicPlant(sc.vehicle_params),

@@ -48,6 +48,12 @@ from auv_lmpc.roa_certificate import (
 )
 from auv_lmpc.vehicle import VehicleParams
 
+CERTIFICATE_CELL_SECONDS = 0.5
+"""Default length (s) of the certificate's initial time cells (``--certificate-cell-seconds``)."""
+CERTIFICATE_HEADING_CELLS = 32
+"""Default number of its initial heading-error cells over ``[-pi, pi]``
+(``--certificate-heading-cells``)."""
+
 
 def parametrised_tau_h(sets: BacksteppingLevelSets) -> tuple[ca.SX, ...]:
     """``(t, e_3, w, tau_h, R, nu, e)``: the symbols, ``tau_h`` as an SX expression of them
@@ -158,8 +164,8 @@ def certify_region(
     known: list[dict[str, object]] | None = None,
     thrust_max: float | None = None,
     on_progress: Callable[[float, float, int], None] | None = None,
-    t_cell: float = 1.0,
-    n_e3: int = 8,
+    t_cell: float = CERTIFICATE_CELL_SECONDS,
+    n_e3: int = CERTIFICATE_HEADING_CELLS,
 ) -> CertifiedLevel:
     """Certified level of ``sets`` for every time in ``[0, t_end]``.
 
@@ -215,4 +221,11 @@ def certify_region(
     return replace(level, counterexample=replace(cex, w=w))
 
 
-__all__ = ["CertificateError", "backstepping_family", "certify_region", "parametrised_tau_h"]
+__all__ = [
+    "CERTIFICATE_CELL_SECONDS",
+    "CERTIFICATE_HEADING_CELLS",
+    "CertificateError",
+    "backstepping_family",
+    "certify_region",
+    "parametrised_tau_h",
+]

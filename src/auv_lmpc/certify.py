@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.controllers.contraction import SampledContraction
 from auv_lmpc.guarantees import (
     count_rises,
@@ -73,6 +74,8 @@ class CertifySettings:
     certificate_seconds : budget of the certified level (``0``: not computed)
     certificate_tol : its target gap to the smallest counterexample
     certificate_boxes : its box budget
+    certificate_cell_seconds, certificate_heading_cells : its initial grid (cells of that
+        many seconds times that many heading-error cells)
     """
 
     n_times: int = 24
@@ -88,6 +91,8 @@ class CertifySettings:
     certificate_seconds: float = 120.0
     certificate_tol: float = 0.02
     certificate_boxes: int = 60_000
+    certificate_cell_seconds: float = CERTIFICATE_CELL_SECONDS
+    certificate_heading_cells: int = CERTIFICATE_HEADING_CELLS
 
     def __post_init__(self) -> None:
         names = (
@@ -119,7 +124,7 @@ def _t5s_at(scenario: Any, config: Any, rho: float, delta: float, settings: Cert
     effort = {k: min(v, getattr(settings, k)) for k, v in DELTA_SEARCH_EFFORT.items()}
     return one_step_bound(
         sc.vehicle_params,
-        BacksteppingLaw(sc.vehicle_params, config.gains),
+        BacksteppingLaw(sc.vehicle_params, config.vehicle_gains(sc.vehicle_params)),
         sc.build_reference(),
         ctrl.next_lyapunov,
         rho=rho,
@@ -231,7 +236,7 @@ def certify_scenario(
         rng=np.random.default_rng(settings.seed),
     )
     rho = level.rho
-    gamma = decay_rate(params, config.gains)
+    gamma = decay_rate(params, law.gains)
     force = tolerated_force(params, gamma, rho)
     L = vdot_time_lipschitz(
         params,
@@ -317,7 +322,8 @@ def certify_scenario(
         "solver": config.solver,
         "sampling_period_s": delta,
         "rk4_substeps": config.resolved_rk4_substeps(params),
-        "gains": config.gains.model_dump(),
+        "auxiliary_gains": config.auxiliary_gains_name,
+        "gains": law.gains.model_dump(),
         "level": {
             "rho": rho,
             **certificate_summary(certified, note, level),

@@ -10,8 +10,11 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.cli_common import (
     CertificateBoxesOption,
+    CertificateCellSecondsOption,
+    CertificateHeadingCellsOption,
     CertificateSecondsOption,
     LMPCScenarioArgument,
     OverwriteOption,
@@ -50,6 +53,8 @@ def roa(
     seed: SeedOption = 0,
     certificate_seconds: CertificateSecondsOption = 120.0,
     certificate_boxes: CertificateBoxesOption = 60_000,
+    certificate_cell_seconds: CertificateCellSecondsOption = CERTIFICATE_CELL_SECONDS,
+    certificate_heading_cells: CertificateHeadingCellsOption = CERTIFICATE_HEADING_CELLS,
     overwrite: OverwriteOption = False,
 ) -> None:
     """Certify and estimate the dynamic LMPC's region of attraction; write roa.json and
@@ -64,6 +69,8 @@ def roa(
             seed=seed,
             certificate_seconds=certificate_seconds,
             certificate_boxes=certificate_boxes,
+            certificate_cell_seconds=certificate_cell_seconds,
+            certificate_heading_cells=certificate_heading_cells,
         )
         with progress_bar("starts") as progress:
             on_start = track(
@@ -88,7 +95,9 @@ def roa(
         ("rho certified (proof)", _fmt(summary["rho_certified"])),
         (
             "certificate",
-            f"{cert['status']}, {cert['boxes']} boxes, {cert['seconds']:.0f} s"
+            f"{cert['status']}, {cert['boxes']} boxes, {cert['seconds']:.0f} s,"
+            f" initial grid {cert['initial_grid']['cell_seconds']:g} s x"
+            f" {cert['initial_grid']['heading_cells']}"
             if cert["available"]
             else str(cert["reason"]),
         ),

@@ -13,9 +13,12 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.certify import CertifySettings, certify_scenario
 from auv_lmpc.cli_common import (
     CertificateBoxesOption,
+    CertificateCellSecondsOption,
+    CertificateHeadingCellsOption,
     CertificateSecondsOption,
     LMPCScenarioArgument,
     OverwriteOption,
@@ -40,6 +43,8 @@ def certify(
     seed: SeedOption = 0,
     certificate_seconds: CertificateSecondsOption = 120.0,
     certificate_boxes: CertificateBoxesOption = 60_000,
+    certificate_cell_seconds: CertificateCellSecondsOption = CERTIFICATE_CELL_SECONDS,
+    certificate_heading_cells: CertificateHeadingCellsOption = CERTIFICATE_HEADING_CELLS,
     delta_search: Annotated[
         bool,
         typer.Option(
@@ -59,6 +64,8 @@ def certify(
             seed=seed,
             certificate_seconds=certificate_seconds,
             certificate_boxes=certificate_boxes,
+            certificate_cell_seconds=certificate_cell_seconds,
+            certificate_heading_cells=certificate_heading_cells,
         )
         with console.status(f"{sc.name}: sampling the hypotheses, then two closed loops"):
             report = certify_scenario(sc, settings, delta_search=delta_search)
@@ -74,7 +81,9 @@ def certify(
         ("rho certified (tau_h attainable; proof)", _fmt(lv["rho_certified"])),
         (
             "certificate",
-            f"{cert['status']}, {cert['boxes']} boxes, {cert['seconds']:.0f} s"
+            f"{cert['status']}, {cert['boxes']} boxes, {cert['seconds']:.0f} s,"
+            f" initial grid {cert['initial_grid']['cell_seconds']:g} s x"
+            f" {cert['initial_grid']['heading_cells']}"
             if cert["available"]
             else str(cert["reason"]),
         ),

@@ -315,6 +315,20 @@ CertificateBoxesOption = Annotated[
     int,
     typer.Option("--certificate-boxes", help="Box budget of the certified level."),
 ]
+CertificateCellSecondsOption = Annotated[
+    float,
+    typer.Option(
+        "--certificate-cell-seconds",
+        help="Initial grid of the certified level: length of its time cells (s).",
+    ),
+]
+CertificateHeadingCellsOption = Annotated[
+    int,
+    typer.Option(
+        "--certificate-heading-cells",
+        help="Initial grid of the certified level: heading-error cells over [-pi, pi].",
+    ),
+]
 
 
 def out_option(default: str) -> Any:

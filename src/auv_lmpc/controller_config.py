@@ -71,6 +71,42 @@ DeadlineClockSetting = Annotated[
 ]
 
 
+AuxiliaryGainsName = Literal["mpc4amvs", "certificate", "custom"]
+AUXILIARY_GAINS_NAMES: tuple[str, ...] = get_args(AuxiliaryGainsName)
+"""Accepted values of ``controller.auxiliary_gains`` of the dynamic LMPC."""
+MPC4AMVS_GAINS = BacksteppingGains()
+"""The auxiliary law's gains of Shen et al. (2018) / MPC4AMVs: ``Lambda = Kp = Kd = I``."""
+
+
+def auxiliary_gains_preset(name: str, params: VehicleParams) -> BacksteppingGains:
+    """The gains a named ``auxiliary_gains`` preset gives on ``params``: ``"mpc4amvs"`` the
+    paper's ones (unscaled, as published), ``"certificate"`` the stand-alone backstepping
+    baseline's tuned gains with ``Kp``, ``Kd`` scaled by the inertia ratio ``M_i /
+    M_i,Falcon`` (:func:`auv_lmpc.tuning.scaled_backstepping_gains`; unchanged on the
+    Falcon), which make the certificates useful (``docs/theory.md`` §7.6).
+
+    Examples
+    --------
+    >>> from auv_lmpc.vehicle import load_vehicle
+    >>> auxiliary_gains_preset("certificate", load_vehicle("falcon")).Kp
+    (800.0, 800.0, 80.0)
+    >>> [round(k, 1) for k in auxiliary_gains_preset("certificate", load_vehicle("bluerov2")).Kd]
+    [56.0, 27.8, 1.6]
+    """
+    if name == "mpc4amvs":
+        return MPC4AMVS_GAINS
+    if name == "certificate":
+        return scaled_backstepping_gains(TUNED_BACKSTEPPING_GAINS, params)
+    raise ValueError(f"no gains preset {name!r}; use 'mpc4amvs' or 'certificate'")
+
+
+def _gains_text(g: BacksteppingGains) -> str:
+    def fmt(v: tuple[float, ...]) -> str:
+        return "(" + ", ".join(f"{x:.6g}" for x in v) + ")"
+
+    return f"Lambda = {fmt(g.Lambda)}, Kp = {fmt(g.Kp)}, Kd = {fmt(g.Kd)}"
+
+
 class IpoptConfig(BaseModel):
     """IPOPT settings for the exact solver mode."""
 
@@ -132,7 +168,20 @@ class LMPCConfig(BaseModel):
     )
     deadline: Deadline = None
     deadline_clock: DeadlineClockSetting = "cpu"
-    gains: BacksteppingGains = BacksteppingGains()
+    auxiliary_gains: AuxiliaryGainsName | None = Field(
+        default=None,
+        description=(
+            "gains of the auxiliary backstepping law h: mpc4amvs = all ones (Shen et al."
+            " 2018, the paper's cases); certificate = Kp = Kd = (800, 800, 80), Lambda = 1"
+            " scaled by the vehicle's inertia M_i / M_i,Falcon (docs/theory.md section 7.6);"
+            " custom = [controller.gains]; default: custom if [controller.gains] is set,"
+            " else mpc4amvs"
+        ),
+    )
+    gains: BacksteppingGains | None = Field(
+        default=None,
+        description="[controller.gains] of the auxiliary law (auxiliary_gains = 'custom')",
+    )
     contraction: Literal["sampled", "instantaneous"] = Field(
         default="instantaneous",
         description=(
@@ -161,6 +210,42 @@ class LMPCConfig(BaseModel):
             raise ValueError(f"needs 6 entries (x, y, psi, u, v, r), got {len(v)}")
         return v
 
+    @property
+    def auxiliary_gains_name(self) -> AuxiliaryGainsName:
+        """``auxiliary_gains`` with its default resolved (``"custom"`` when
+        ``[controller.gains]`` is set, else ``"mpc4amvs"``)."""
+        if self.auxiliary_gains is not None:
+            return self.auxiliary_gains
+        return "custom" if self.gains is not None else "mpc4amvs"
+
+    def vehicle_gains(self, params: VehicleParams) -> BacksteppingGains:
+        """The auxiliary law's gains on ``params`` (see ``auxiliary_gains``).
+
+        Raises
+        ------
+        ScenarioError
+            If ``auxiliary_gains`` names a preset and ``[controller.gains]`` sets other
+            gains (the two would conflict), or ``"custom"`` is asked for without
+            ``[controller.gains]``.
+        """
+        name = self.auxiliary_gains_name
+        if name == "custom":
+            if self.gains is None:
+                raise ScenarioError(
+                    "controller.auxiliary_gains = 'custom' needs a [controller.gains] table;"
+                    " add it, or name a preset: 'mpc4amvs' or 'certificate'"
+                )
+            return self.gains
+        preset = auxiliary_gains_preset(name, params)
+        if self.gains is not None and self.gains != preset:
+            raise ScenarioError(
+                f"controller.auxiliary_gains = {name!r} defines the gains ({_gains_text(preset)}"
+                f" on vehicle {params.name!r}), but [controller.gains] sets"
+                f" {_gains_text(self.gains)}; remove one of them, or set auxiliary_gains ="
+                " 'custom' to use [controller.gains]"
+            )
+        return preset
+
     def problem(self, params: VehicleParams, reference: Reference) -> LMPCProblem:
         """The tracking problem these settings describe (independent of the solver)."""
         if len(self.R) != params.n_thrusters:
@@ -171,7 +256,7 @@ class LMPCConfig(BaseModel):
         return LMPCProblem(
             params=params,
             reference=reference,
-            law=BacksteppingLaw(params, self.gains),
+            law=BacksteppingLaw(params, self.vehicle_gains(params)),
             sampling_period=self.sampling_period,
             horizon=self.horizon,
             weights=OCPWeights(np.array(self.Q), np.array(self.R), np.array(self.P)),

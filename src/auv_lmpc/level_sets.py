@@ -333,7 +333,7 @@ def scenario_level_sets(
     params = scenario.vehicle_params
     reference = scenario.build_reference()
     limits = config.limits(params)
-    law = BacksteppingLaw(params, config.gains)
+    law = BacksteppingLaw(params, config.vehicle_gains(params))
     return config, BacksteppingLevelSets(params, law, reference, float(limits.inner_bound.min()))
 
 

@@ -66,7 +66,7 @@ def case_runs(
                     sampling_period=scenario.controller.sampling_period,
                     thrust_max=scenario.controller.thrust_max,
                     thrust_rate_max=scenario.controller.thrust_rate_max,
-                    gains=scenario.controller.gains,
+                    gains=scenario.controller.vehicle_gains(scenario.vehicle_params),
                 )
             }
         ),

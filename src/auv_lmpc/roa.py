@@ -41,6 +41,7 @@ from typing import Any, Protocol, cast
 import numpy as np
 
 from auv_lmpc.backstepping import wrap_angle
+from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.controllers.base import Controller
 from auv_lmpc.level_sets import (
     SAFETY_FACTOR,
@@ -230,6 +231,10 @@ def heading_error0(reference: Reference, psi0: float) -> float:
     return float(wrap_angle(psi0 - reference.evaluate([0.0]).eta_d[0, 2]))
 
 
+MAX_HEADING_CELLS = 4096
+"""The largest initial heading grid accepted (each cell is bounded at least once)."""
+
+
 class CertificateEffort(Protocol):
     """The effort settings that ``roa`` and ``certify`` share (level search and certificate)."""
 
@@ -241,6 +246,10 @@ class CertificateEffort(Protocol):
     def certificate_tol(self) -> float: ...
     @property
     def certificate_boxes(self) -> int: ...
+    @property
+    def certificate_cell_seconds(self) -> float: ...
+    @property
+    def certificate_heading_cells(self) -> int: ...
 
 
 def check_certificate_budget(settings: CertificateEffort) -> None:
@@ -249,11 +258,22 @@ def check_certificate_budget(settings: CertificateEffort) -> None:
     Raises
     ------
     ROAError
-        If the box budget is below 1, the time budget is negative or not finite, or the
-        target gap does not lie strictly between 0 and 1.
+        If the box budget is below 1, the time budget is negative or not finite, the
+        target gap does not lie strictly between 0 and 1, or the initial grid is not a
+        positive cell length with at least one heading cell.
     """
     if settings.certificate_boxes < 1:
         raise ROAError("--certificate-boxes must be at least 1")
+    cell = settings.certificate_cell_seconds
+    if not np.isfinite(cell) or cell <= 0:
+        raise ROAError(
+            f"--certificate-cell-seconds must be a positive number of seconds, got {cell}"
+        )
+    if not 1 <= settings.certificate_heading_cells <= MAX_HEADING_CELLS:
+        raise ROAError(
+            f"--certificate-heading-cells must be an integer in [1, {MAX_HEADING_CELLS}],"
+            f" got {settings.certificate_heading_cells}"
+        )
     if not np.isfinite(settings.certificate_seconds) or settings.certificate_seconds < 0:
         raise ROAError("--certificate-seconds must be a number of seconds >= 0")
     if not 0.0 < settings.certificate_tol < 1.0:
@@ -274,6 +294,8 @@ class ROASettings:
     certificate_seconds : wall-time budget of the certified level (``0``: not computed)
     certificate_tol : target gap of the certificate to its smallest counterexample
     certificate_boxes : box budget of the certificate (deterministic, unlike the time)
+    certificate_cell_seconds, certificate_heading_cells : its initial grid, cells of that
+        many seconds times that many heading-error cells
     """
 
     samples: int = 24
@@ -286,6 +308,8 @@ class ROASettings:
     certificate_seconds: float = 120.0
     certificate_tol: float = 0.02
     certificate_boxes: int = 60_000
+    certificate_cell_seconds: float = CERTIFICATE_CELL_SECONDS
+    certificate_heading_cells: int = CERTIFICATE_HEADING_CELLS
 
     def __post_init__(self) -> None:
         check_certificate_budget(self)
@@ -382,6 +406,8 @@ def certified_level(
     tol: float,
     boxes: int = 60_000,
     estimate: LevelSetEstimate | None = None,
+    cell_seconds: float = CERTIFICATE_CELL_SECONDS,
+    heading_cells: int = CERTIFICATE_HEADING_CELLS,
 ) -> tuple[CertifiedLevel | None, str | None]:
     """The certified level (:func:`auv_lmpc.certified_region.certify_region`) within
     ``seconds``, with the estimate's worst point as a known counterexample; ``(None,
@@ -394,7 +420,14 @@ def certified_level(
     known = [estimate.worst] if estimate is not None and estimate.worst else []
     try:
         level = certify_region(
-            sets, t_end=t_end, tol=tol, max_seconds=seconds, max_boxes=boxes, known=known
+            sets,
+            t_end=t_end,
+            tol=tol,
+            max_seconds=seconds,
+            max_boxes=boxes,
+            known=known,
+            t_cell=cell_seconds,
+            n_e3=heading_cells,
         )
         return level, None
     except CertificateError as err:
@@ -427,6 +460,8 @@ def estimate_and_certify(
         tol=settings.certificate_tol,
         boxes=settings.certificate_boxes,
         estimate=level,
+        cell_seconds=settings.certificate_cell_seconds,
+        heading_cells=settings.certificate_heading_cells,
     )
     return level, certified, note
 
@@ -581,6 +616,8 @@ def plot_roa(region: RegionOfAttraction, *, title: str | None = None) -> Any:
 
 
 __all__ = [
+    "CERTIFICATE_CELL_SECONDS",
+    "CERTIFICATE_HEADING_CELLS",
     "SAFETY_FACTOR",
     "certificate_summary",
     "certified_level",

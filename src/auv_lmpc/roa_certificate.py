@@ -165,6 +165,8 @@ class CertifiedLevel:
     seconds : wall time
     counterexample : the point behind ``rho_upper`` (``None`` if none)
     worst_cell : ``(t_0, t_1, e_0, e_1)`` of the cell that limits ``rho_cert``
+    extra : further JSON-ready fields (the initial grid: ``cell_seconds``, the length of
+        its time cells, ``t_end`` split evenly, and ``heading_cells``)
     """
 
     rho_cert: float
@@ -195,6 +197,7 @@ class CertifiedLevel:
                 "t": [self.worst_cell[0], self.worst_cell[1]],
                 "e3": [self.worst_cell[2], self.worst_cell[3]],
             },
+            **self.extra,
             "rounding": f"brackets widened by {EPS_REL:g} relative + {EPS_ABS:g} absolute;"
             " round-to-nearest arithmetic, not directed rounding",
         }
@@ -518,14 +521,15 @@ def cell_data(
 
 def cells_proven(
     fam: QuadraticFamily,
-    rho: float,
+    rho: float | np.ndarray,
     brackets: tuple[np.ndarray, np.ndarray],
     e_lo: np.ndarray,
     e_hi: np.ndarray,
 ) -> np.ndarray:
     """Whether each cell (its :func:`cell_data` and heading interval) is proven at the
-    level ``rho``: every functional within its bound on the cell's part of ``E_rho``."""
-    r2 = 2.0 * rho - fam.k3 * _heading_min2(e_lo, e_hi)
+    level ``rho`` (one for all cells, or one per cell): every functional within its bound
+    on the cell's part of ``E_rho``."""
+    r2 = 2.0 * np.asarray(rho, dtype=float) - fam.k3 * _heading_min2(e_lo, e_hi)
     out = r2 <= 0.0  # the cell lies outside the ellipsoid
     todo = np.nonzero(~out)[0]
     if todo.size:
@@ -690,17 +694,21 @@ def certify_level(
         if k.margin > 0.0 and (cex is None or k.V < cex.V):
             cex = k
     upper = fam.cap if cex is None else min(fam.cap, cex.V)
-    # a first upper bound from real points at zero heading error, one per initial time cell
-    for tc in 0.5 * (te[:-1] + te[1:]):
-        found = find_counterexample(fam, float(tc), 0.0, upper)
-        if found is not None and upper > found.V:
-            cex, upper = found, found.V
     certified = 0.0
     tried: set[tuple[float, float]] = set()
     status = "budget"
 
     def spent() -> bool:
         return boxes >= max_boxes or time.perf_counter() - tic > max_seconds
+
+    # a first upper bound from real points at zero heading error, one per initial time cell
+    # (within the time budget: a fine grid has many)
+    for tc in 0.5 * (te[:-1] + te[1:]):
+        if time.perf_counter() - tic > max_seconds:
+            break
+        found = find_counterexample(fam, float(tc), 0.0, upper)
+        if found is not None and upper > found.V:
+            cex, upper = found, found.V
 
     step = 0
     while step < len(LEVEL_SCHEDULE) and not spent():
@@ -743,6 +751,10 @@ def certify_level(
             )
         if on_progress is not None:
             on_progress(certified, upper, boxes)
+    if certified < (1.0 - tol) * upper * (1.0 - 1e-12):
+        # the budget ran out during a level: the partition is still a proof at the least
+        # level each of its cells is proven at, found by bisection per cell
+        certified = max(certified, _partition_level(fam, part, certified, (1.0 - tol) * upper))
     if certified >= (1.0 - tol) * upper * (1.0 - 1e-12):
         status = "converged"
     worst = int(np.argmin(part.proven_at))
@@ -761,7 +773,40 @@ def certify_level(
             float(part.e_lo[worst]),
             float(part.e_hi[worst]),
         ),
+        extra={"initial_grid": {"cell_seconds": float(wt0), "heading_cells": int(n_e3)}},
     )
+
+
+FINAL_BISECTIONS = 12
+"""Bisection steps of :func:`_partition_level` (the level to ``2**-12`` of its bracket)."""
+
+
+def _partition_level(
+    fam: QuadraticFamily, part: _Partition, lo: float, hi: float, batch: int = 512
+) -> float:
+    """The least, over the cells of ``part``, of the largest level in ``[lo, hi]`` each cell
+    is proven at (bisection per cell, :data:`FINAL_BISECTIONS` steps; every cell is proven at
+    ``lo``, the last certified level): a level the partition proves, ``>= lo``. The cells'
+    ``proven_at`` are raised to what the bisection proves."""
+    if not hi > lo:
+        return lo
+    idx = np.nonzero(part.proven_at < hi)[0]
+    if idx.size == 0:
+        return hi
+    good = np.maximum(part.proven_at[idx], lo)
+    bad = np.full(idx.size, float(hi))
+    for _ in range(FINAL_BISECTIONS):
+        mid = 0.5 * (good + bad)
+        ok = np.zeros(idx.size, dtype=bool)
+        for start in range(0, idx.size, batch):
+            sel = slice(start, start + batch)
+            cells = idx[sel]
+            brackets = (part.lo[:, cells], part.hi[:, cells])
+            ok[sel] = cells_proven(fam, mid[sel], brackets, part.e_lo[cells], part.e_hi[cells])
+        good = np.where(ok, mid, good)
+        bad = np.where(ok, bad, mid)
+    part.proven_at[idx] = good
+    return float(good.min())
 
 
 def _search(

@@ -289,6 +289,10 @@ class Scenario(BaseModel):
         if isinstance(self.controller, (BacksteppingConfig, PIDConfig)):
             gains = self.controller.vehicle_gains(self.vehicle_params)
             data["controller"]["gains"] = gains.model_dump(mode="json")
+        if isinstance(self.controller, LMPCConfig):
+            gains = self.controller.vehicle_gains(self.vehicle_params)
+            data["controller"]["auxiliary_gains"] = self.controller.auxiliary_gains_name
+            data["controller"]["gains"] = gains.model_dump(mode="json")
         if isinstance(self.controller, LMPCConfig) and self.controller.thrust_max is None:
             data["controller"]["thrust_max"] = self.vehicle_params.thrust_max
         if isinstance(self.controller, LMPCConfig):
