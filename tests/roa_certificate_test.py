@@ -90,6 +90,13 @@ def test_a_time_varying_linear_family_matches_the_hand_solution():
     lv = certify_level(fam, tol=0.01, max_seconds=20.0)
     assert lv.status == "converged"
     assert 0.99 * 0.78125 <= lv.rho_cert <= 0.78125 <= lv.rho_upper
+    # a box budget spent on the initial grid (8 cells x 16): no level of the schedule is
+    # completed, yet the final bisection on the partition certifies one below the answer,
+    # up to the first level tried (0.25 of the goal)
+    short = certify_level(fam, tol=0.01, max_seconds=20.0, max_boxes=10, t_cell=np.pi / 4, n_e3=2)
+    goal = 0.25 * 0.99 * short.rho_upper
+    assert short.status == "budget" and 0.99 * goal <= short.rho_cert <= goal
+    assert short.as_dict()["initial_grid"] == {"cell_seconds": np.pi / 4, "heading_cells": 2}
 
 
 def test_an_absolute_value_family_matches_the_hand_solution():

@@ -40,7 +40,11 @@ wider relative to the initial grid). At the worst cell a real point is tried: th
 maximiser of the midpoint quadratic, scaled along its ray until the law itself
 (:meth:`~auv_lmpc.level_sets.BacksteppingLevelSets.thrust_excess`, an independent code
 path) says ``tau_h`` is unattainable; its ``V`` bounds the true level from above. The search
-stops when ``rho_cert >= (1 - tol) rho_upper`` or at the box or time budget.
+stops when ``rho_cert >= (1 - tol) rho_upper`` or at the box or time budget. If the budget
+runs out during a level, the partition reached is still bounded once more: a bisection on
+the level between the last certified one and the one being tried (the last
+:data:`FINAL_FRACTION` of the time budget is kept for it) certifies the largest level at
+which every cell of it is proven, instead of the schedule's last completed step.
 
 **Rounding.** Interval arithmetic and the eigen-decomposition round to nearest; every
 coefficient bracket is widened by :data:`EPS_REL` (relative) + :data:`EPS_ABS`, and a cell
@@ -653,7 +657,8 @@ def certify_level(
     The levels :data:`LEVEL_SCHEDULE` of the goal ``(1 - tol) rho_upper`` are proven in
     turn: the cells not yet proven at the level are bounded, the failing ones bisected,
     until every cell is proven (the level is certified; on to the next) or the budget runs
-    out (the last certified level is the answer). The failing cells are searched for a
+    out (then a bisection on the level over the partition reached, up to the level being
+    tried, gives the answer; module docstring). The failing cells are searched for a
     real counterexample; one below ``rho_upper`` lowers it and the goal.
 
     Parameters
@@ -698,19 +703,20 @@ def certify_level(
     tried: set[tuple[float, float]] = set()
     status = "budget"
 
-    def spent() -> bool:
-        return boxes >= max_boxes or time.perf_counter() - tic > max_seconds
+    def spent() -> bool:  # a share of the time is kept for the final bisection
+        return boxes >= max_boxes or time.perf_counter() - tic > (1 - FINAL_FRACTION) * max_seconds
 
     # a first upper bound from real points at zero heading error, one per initial time cell
     # (within the time budget: a fine grid has many)
     for tc in 0.5 * (te[:-1] + te[1:]):
-        if time.perf_counter() - tic > max_seconds:
+        if time.perf_counter() - tic > (1 - FINAL_FRACTION) * max_seconds:
             break
         found = find_counterexample(fam, float(tc), 0.0, upper)
         if found is not None and upper > found.V:
             cex, upper = found, found.V
 
     step = 0
+    rho = LEVEL_SCHEDULE[0] * (1.0 - tol) * upper
     while step < len(LEVEL_SCHEDULE) and not spent():
         rho = LEVEL_SCHEDULE[step] * (1.0 - tol) * upper
         if rho <= certified:
@@ -754,7 +760,9 @@ def certify_level(
     if certified < (1.0 - tol) * upper * (1.0 - 1e-12):
         # the budget ran out during a level: the partition is still a proof at the least
         # level each of its cells is proven at, found by bisection per cell
-        certified = max(certified, _partition_level(fam, part, certified, (1.0 - tol) * upper))
+        goal = min(rho, (1.0 - tol) * upper)  # the level the budget ran out on
+        level = _partition_level(fam, part, certified, goal, tic + max_seconds)
+        certified = max(certified, level)
     if certified >= (1.0 - tol) * upper * (1.0 - 1e-12):
         status = "converged"
     worst = int(np.argmin(part.proven_at))
@@ -777,36 +785,47 @@ def certify_level(
     )
 
 
-FINAL_BISECTIONS = 12
-"""Bisection steps of :func:`_partition_level` (the level to ``2**-12`` of its bracket)."""
+FINAL_BISECTIONS = 10
+"""Bisection steps of :func:`_partition_level` (the level to ``2**-10`` of its bracket)."""
+FINAL_FRACTION = 0.1
+"""Share of the time budget kept for :func:`_partition_level` when a level is not reached."""
 
 
 def _partition_level(
-    fam: QuadraticFamily, part: _Partition, lo: float, hi: float, batch: int = 512
+    fam: QuadraticFamily,
+    part: _Partition,
+    lo: float,
+    hi: float,
+    deadline: float,
+    batch: int = 512,
 ) -> float:
-    """The least, over the cells of ``part``, of the largest level in ``[lo, hi]`` each cell
-    is proven at (bisection per cell, :data:`FINAL_BISECTIONS` steps; every cell is proven at
-    ``lo``, the last certified level): a level the partition proves, ``>= lo``. The cells'
-    ``proven_at`` are raised to what the bisection proves."""
-    if not hi > lo:
-        return lo
-    idx = np.nonzero(part.proven_at < hi)[0]
-    if idx.size == 0:
-        return hi
-    good = np.maximum(part.proven_at[idx], lo)
-    bad = np.full(idx.size, float(hi))
+    """The largest level in ``[lo, hi]`` at which every cell of ``part`` is proven, by
+    bisection on the level (:data:`FINAL_BISECTIONS` steps, each bounding the cells not yet
+    proven there, stopped at the first failing batch or at ``deadline``, a
+    ``time.perf_counter`` value); every cell is proven at ``lo``, the last certified level,
+    so the answer is a level the partition proves. ``proven_at`` is raised to it."""
+    good, bad = lo, hi
     for _ in range(FINAL_BISECTIONS):
+        if not bad > good or time.perf_counter() > deadline:
+            break
         mid = 0.5 * (good + bad)
-        ok = np.zeros(idx.size, dtype=bool)
+        idx = np.nonzero(part.proven_at < mid)[0]
+        ok = True
         for start in range(0, idx.size, batch):
-            sel = slice(start, start + batch)
-            cells = idx[sel]
+            if time.perf_counter() > deadline:
+                return _raise_partition(part, good)
+            cells = idx[start : start + batch]
             brackets = (part.lo[:, cells], part.hi[:, cells])
-            ok[sel] = cells_proven(fam, mid[sel], brackets, part.e_lo[cells], part.e_hi[cells])
-        good = np.where(ok, mid, good)
-        bad = np.where(ok, bad, mid)
-    part.proven_at[idx] = good
-    return float(good.min())
+            if not cells_proven(fam, mid, brackets, part.e_lo[cells], part.e_hi[cells]).all():
+                ok = False
+                break
+        good, bad = (mid, bad) if ok else (good, mid)
+    return _raise_partition(part, good)
+
+
+def _raise_partition(part: _Partition, level: float) -> float:
+    part.proven_at = np.maximum(part.proven_at, level)
+    return level
 
 
 def _search(
@@ -840,6 +859,7 @@ def _search(
 __all__ = [
     "EPS_ABS",
     "EPS_REL",
+    "FINAL_FRACTION",
     "CertificateError",
     "CertifiedLevel",
     "Counterexample",

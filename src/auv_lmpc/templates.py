@@ -102,6 +102,12 @@ def _table(
             subtables.append((key, value))
             continue
         note = f"  # {info.description}" if info.description else ""
+        if value is None and isinstance(resolved.get(key), dict):
+            # an optional table left out (e.g. [controller.gains]): its resolved values as a
+            # commented inline table (uncommented, it is valid in this table)
+            inline = ", ".join(_value(k, v) for k, v in resolved[key].items())
+            lines.append(f"# {key} = {{{inline}}}{note}")
+            continue
         if key in in_file:
             lines.append(_value(key, resolved.get(key, in_file[key])) + note)
         elif key in resolved:

@@ -72,6 +72,7 @@ _KNOWN_CONFIG = {
         "thrust_rate_max",
         "rk4_substeps",
         "deadline",
+        "auxiliary_gains",  # resolved into the law's gains, which the C carries
         "gains",
         "contraction",
         "ipopt",
