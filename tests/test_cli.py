@@ -110,6 +110,9 @@ def test_resolved_scenario_reproduces_the_run(case1_dir, tmp_path):
     expected = load_scenario("case1").model_dump()
     expected["controller"]["deadline"] = 0.2  # resolved: the default, the sampling period
     expected["controller"]["rk4_substeps"] = 1  # resolved: "auto" for the Falcon at 0.2 s
+    # resolved: the auxiliary law's gains by name and value (the MPC4AMVs ones)
+    expected["controller"]["auxiliary_gains"] = "mpc4amvs"
+    expected["controller"]["gains"] = {"Lambda": (1.0,) * 3, "Kp": (1.0,) * 3, "Kd": (1.0,) * 3}
     assert resolved.model_dump() == expected
     data = tomllib.loads((case1_dir / "scenario.toml").read_text())
     assert data["controller"]["thrust_max"] == 500.0

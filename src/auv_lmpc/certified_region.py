@@ -48,9 +48,9 @@ from auv_lmpc.roa_certificate import (
 )
 from auv_lmpc.vehicle import VehicleParams
 
-CERTIFICATE_CELL_SECONDS = 0.5
+CERTIFICATE_CELL_SECONDS = 1.0
 """Default length (s) of the certificate's initial time cells (``--certificate-cell-seconds``)."""
-CERTIFICATE_HEADING_CELLS = 32
+CERTIFICATE_HEADING_CELLS = 8
 """Default number of its initial heading-error cells over ``[-pi, pi]``
 (``--certificate-heading-cells``)."""
 
