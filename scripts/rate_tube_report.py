@@ -41,7 +41,7 @@ def report(name: str, tube: float, modes: list[str], boxes: int) -> dict:
         rho_top=RHO_CERT[name],
         delta=cfg.sampling_period,
         rate_max=cfg.thrust_rate_max,
-        gamma=decay_rate(sets.params, cfg.gains),
+        gamma=decay_rate(sets.params, sets.law.gains),
         t_end=sc.duration,
         settings=TubeSettings(full_boxes=boxes),
     )

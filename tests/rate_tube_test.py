@@ -91,7 +91,7 @@ def test_proven_move_bounds_one_sample_flows(tube_setup) -> None:  # type: ignor
     sc, sets, funcs = tube_setup
     P, cfg = sets.params, sc.controller
     delta, rho, W, c = 0.05, 0.02, 20.0, 8.0
-    gamma = decay_rate(P, cfg.gains)
+    gamma = decay_rate(P, sets.law.gains)
     row = tube_row(
         funcs, sets, rho=rho, W=W, gamma=gamma, delta=delta, t_end=sc.duration, max_boxes=1500
     )
