@@ -89,7 +89,7 @@ def test_proven_move_bounds_one_sample_flows(tube_setup) -> None:  # type: ignor
     ``|T - T*| <= W``), ``|T_k - T*_{k+1}| <= c + m(c)``, and the move is at least the
     tube's own ``c`` (the offset is not undone within a sample)."""
     sc, sets, funcs = tube_setup
-    P, cfg = sets.params, sc.controller
+    P = sets.params
     delta, rho, W, c = 0.05, 0.02, 20.0, 8.0
     gamma = decay_rate(P, sets.law.gains)
     row = tube_row(
