@@ -31,7 +31,13 @@ warnings filter or logging handler is installed. Library code logs through the
 from auv_lmpc.allocation import Allocation, ThrustAllocator
 from auv_lmpc.certified_region import certify_region
 from auv_lmpc.certify import CertifySettings, certify_scenario
-from auv_lmpc.controllers.base import Controller, ControlStep, Prediction, StepStatus
+from auv_lmpc.controllers.base import (
+    Controller,
+    ControlStep,
+    DisturbanceError,
+    Prediction,
+    StepStatus,
+)
 from auv_lmpc.feasibility import (
     ActuationError,
     FeasibilityReport,
@@ -56,6 +62,7 @@ __all__ = [
     "BacksteppingLevelSets",
     "CertifiedLevel",
     "CertifySettings",
+    "DisturbanceError",
     "FeasibilityReport",
     "InfeasibleReferenceError",
     "ThrustAllocator",
