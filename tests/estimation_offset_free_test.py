@@ -185,7 +185,9 @@ def test_small_monte_carlo_nees_is_plausible(tmp_path) -> None:
     from auv_lmpc.estimation.metrics import NEES_BLOCKS, nees_band
 
     sc = load_scenario("case1-current-ekf").model_copy(update={"duration": 6.0})
-    mc = monte_carlo(sc, seeds=3, settle=2.0)
+    # The scenario's common prior: the drawn one's heavy tail (docs/estimation.md) makes
+    # a 3-run average meaningless; the drawn prior is tested in estimation_prior_test.py.
+    mc = monte_carlo(sc, seeds=3, settle=2.0, draw_prior=False)
     assert mc.nees.shape == (3, 31) and np.all(np.isfinite(mc.nees))
     assert mc.band == nees_band(3, 8)
     # A consistent filter averages 8 (8 dof); this can fail both ways.
@@ -204,5 +206,6 @@ def test_small_monte_carlo_nees_is_plausible(tmp_path) -> None:
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "consistency.json").read_text())
     assert summary["runs"] == 2 and (out / "nees.png").is_file()
+    assert summary["prior"].startswith("drawn from N(truth, P0)")
     bad = CliRunner().invoke(app, ["consistency", "case1", "--out", str(tmp_path / "d")])
     assert bad.exit_code == 2 and "needs [sensors]" in " ".join(bad.output.split())

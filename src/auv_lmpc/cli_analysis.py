@@ -131,6 +131,14 @@ def consistency(
     settle: Annotated[
         float, typer.Option("--settle", help="Seconds left out of the verdict at the start.")
     ] = 5.0,
+    common_prior: Annotated[
+        bool,
+        typer.Option(
+            "--common-prior",
+            help="Start every run from the scenario's prior (default: each run's prior mean"
+            " drawn around the truth from N(0, P0), the standard NEES protocol).",
+        ),
+    ] = False,
     out: Annotated[Path | None, out_option("runs/NAME-consistency-TIME")] = None,
     overwrite: OverwriteOption = False,
 ) -> None:
@@ -145,7 +153,7 @@ def consistency(
             on_run = track(progress, f"{sc.name}: seeds", seeds)
             result = monte_carlo(
                 sc, seeds=seeds, first_seed=first_seed, settle=settle,
-                on_run=lambda i: on_run(i, seeds),
+                draw_prior=not common_prior, on_run=lambda i: on_run(i, seeds),
             )  # fmt: skip
     summary = result.summary()
     with staged_outputs(out_dir, "consistency", summary, overwrite=overwrite) as staging:
@@ -156,6 +164,7 @@ def consistency(
     lo, hi = result.band
     for name, value in (
         ("runs", str(len(result.seeds))),
+        ("prior", summary["prior"]),
         (f"95 % band, average NEES ({summary['nees_components']} dof)", f"{lo:.2f} – {hi:.2f}"),
         ("average NEES over time", _fmt(summary["nees_time_average"])),
         ("instants inside / above / below the band", " / ".join(

@@ -100,6 +100,7 @@ METRIC_UNITS: dict[str, str] = {
     "estimator_rejected": "count",
     "estimator_forced": "count",
     "disturbance_held": "steps",
+    "state_held": "steps",
     "sensor_outliers": "count",
 }
 """Units of the keys with fixed names (the patterned ones: :func:`metric_unit`)."""

@@ -191,7 +191,10 @@ def simulate(
         integrated to every sensor instant; ``noise`` must be ``None``). A controller
         with ``offset_free`` set also receives the estimated disturbance; at an instant
         where it is not finite the controller keeps the last finite one, and the run
-        counts it in ``estimation.counts["disturbance_held"]`` (``metrics.json``).
+        counts it in ``estimation.counts["disturbance_held"]`` (``metrics.json``). Likewise
+        at an instant where the estimated *state* is not finite the controller acts on the
+        last finite one (at ``t = 0``: ``state0``), counted in ``state_held``; the
+        estimator is not restarted.
     on_step
         Called as ``on_step(k, n)`` after each step (progress reporting).
 
@@ -240,6 +243,8 @@ def simulate(
         record_std = np.empty((n + 1, len(feedback.names)))
     offset_free = isinstance(controller, DisturbanceAware) and bool(controller.offset_free)
     held = [0]  # sampling instants whose disturbance estimate was not finite
+    state_held = [0]  # sampling instants whose state estimate was not finite
+    last_state = [state.copy()]
 
     def measure(x: np.ndarray) -> np.ndarray:
         if rng is None or noise is None:
@@ -257,6 +262,10 @@ def simulate(
                 controller.set_disturbance(est.disturbance)  # type: ignore[attr-defined]
             else:  # the controller keeps the last finite estimate; recorded, never raised
                 held[0] += 1
+        if not np.all(np.isfinite(est.state)):  # never a NaN to the controller; recorded
+            state_held[0] += 1
+            return last_state[0].copy()
+        last_state[0] = np.asarray(est.state, dtype=float).copy()
         return est.state
 
     if feedback is not None:
@@ -352,7 +361,7 @@ def simulate(
             feedback.names,
             record_z[: m + 1],
             record_std[: m + 1],
-            {**feedback.summary(), "disturbance_held": held[0]},
+            {**feedback.summary(), "disturbance_held": held[0], "state_held": state_held[0]},
             np.array(record_P[: m + 1]) if len(record_P) >= m + 1 else None,
         ),
         completed=m == n,

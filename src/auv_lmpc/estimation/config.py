@@ -87,6 +87,13 @@ class EstimatorConfig(BaseModel):
         description="after this many gated-out readings in a row, take the next one",
     )
 
+    initial_mean: tuple[Annotated[float, Field(allow_inf_nan=False)], ...] | None = Field(
+        default=None,
+        description="prior mean of every component of the filter's state (12, 14 with an"
+        " integrated random walk, 16 with a harmonic current); default: the scenario's"
+        " initial state and zero disturbance",
+    )
+
     @field_validator("initial_std")
     @classmethod
     def _twelve(cls, value: tuple[float, ...]) -> tuple[float, ...]:
@@ -108,6 +115,12 @@ class EstimatorConfig(BaseModel):
                 "estimator.current_period: only the 'harmonic' current model has a period;"
                 f" remove it or set current_model = 'harmonic' (got {self.current_model!r})"
             )
+        names = EKFSettings(current_model=self.current_model).names
+        if self.initial_mean is not None and len(self.initial_mean) != len(names):
+            raise ValueError(
+                f"estimator.initial_mean: current_model = {self.current_model!r} needs"
+                f" {len(names)} entries ({', '.join(names)}), got {len(self.initial_mean)}"
+            )
         return self
 
     def settings(self) -> EKFSettings:
@@ -125,6 +138,7 @@ class EstimatorConfig(BaseModel):
             initial_std=self.initial_std,
             gate_probability=self.gate_probability,
             max_rejections=self.max_rejections,
+            initial_mean=self.initial_mean,
         )
 
     def build(self, params: VehicleParams) -> ExtendedKalmanFilter:

@@ -10,9 +10,13 @@ fail both ways: a filter that trusts itself too much (too small ``P``) lies abov
 band, one with too much process noise below.
 
 The NEES is taken over ``[x, y, psi, u, v, r, V_x, V_y]``, whose truth the simulation
-knows (:data:`~auv_lmpc.estimation.metrics.NEES_COMPONENTS`); the first
-``settle`` seconds are left out of the verdict (the prior is not a draw from ``P_0``:
-the run starts at the scenario's exact initial state).
+knows (:data:`~auv_lmpc.estimation.metrics.NEES_COMPONENTS`). The test's premise is
+that the initial error is a draw from the filter's prior, ``z_0 - z_hat_0 ~ N(0, P_0)``
+(Bar-Shalom, Li & Kirubarajan 2001 §5.4): each run's prior mean is therefore drawn around
+the truth, ``z_hat_0 = z_0 + P_0^(1/2) w`` with ``w ~ N(0, I)`` seeded by the run's seed
+(:func:`drawn_prior`); with ``draw_prior=False`` every run starts from the scenario's own
+prior (the truth's initial state, zero current), an error common to all runs. The first
+``settle`` seconds are left out of the verdict.
 
 Examples
 --------
@@ -31,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from auv_lmpc.estimation.ekf import NZ
 from auv_lmpc.estimation.metrics import (
     NEES_BLOCKS,
     NEES_COMPONENTS,
@@ -67,6 +72,7 @@ class ConsistencyResult:
     metrics : every run's ``metrics.json``
     blocks : ``(M, K)`` NEES of each block of :data:`NEES_BLOCKS` (its own covariance
         block, its own degrees of freedom)
+    drawn_prior : whether each run's prior mean was drawn from ``N(z_0, P_0)``
     """
 
     scenario: str
@@ -78,6 +84,7 @@ class ConsistencyResult:
     rmse: dict[str, np.ndarray]
     metrics: list[dict[str, Any]]
     blocks: dict[str, np.ndarray] = field(default_factory=dict)
+    drawn_prior: bool = True
 
     @property
     def average(self) -> np.ndarray:
@@ -133,8 +140,13 @@ class ConsistencyResult:
             "seeds": list(self.seeds),
             "nees_components": NEES_COMPONENTS,
             "settle_s": self.settle,
+            "prior": "drawn from N(truth, P0) per run (Bar-Shalom et al. 2001 sec. 5.4)"
+            if self.drawn_prior
+            else "the scenario's prior, common to all runs",
+            "nees_initial_average": float(self.average[0]),
             "band_95": list(self.band),
             "nees_time_average": float(avg.mean()),
+            "nees_per_run_time_average": [float(v) for v in self.nees[:, self.judged].mean(axis=1)],
             "nees_fraction_inside_band": self.fraction_inside,
             "nees_fraction_above_band": float(np.mean(avg > self.band[1])),
             "nees_fraction_below_band": float(np.mean(avg < self.band[0])),
@@ -178,15 +190,70 @@ class ConsistencyResult:
         }
 
 
+PRIOR_STREAM = 14
+"""Stream key of the prior draws: run ``seed`` draws its prior from
+``numpy.random.default_rng([PRIOR_STREAM, seed])``, independent of its sensors' noise."""
+
+
+def true_initial(scenario: Scenario) -> np.ndarray:
+    """The truth of every component of the filter's state at ``t = 0``, as far as the
+    simulation knows it: the initial state, the plant's current, its rate and (harmonic
+    model) its mean ``V_m = V_c + V_c'' / omega^2`` (central differences of the current),
+    the gyro's bias; the force bias is zero (its truth, without model error)."""
+    if scenario.estimator is None:
+        raise ScenarioError(f"{scenario.name}: no [estimator]")
+    settings = scenario.estimator.settings()
+    z = np.zeros(len(settings.names))
+    z[0:6] = scenario.initial_state.state
+    current = scenario.plant.disturbances().current
+    if current is not None:
+        h = 1e-3
+        c0, cp, cm = (np.asarray(current(t), dtype=float) for t in (0.0, h, -h))
+        z[6:8] = c0
+        if len(z) > NZ:
+            z[12:14] = (cp - cm) / (2.0 * h)
+        if settings.current_model == "harmonic":
+            omega2 = (2.0 * np.pi / settings.current_period) ** 2
+            z[14:16] = c0 + (cp - 2.0 * c0 + cm) / h**2 / omega2
+    elif settings.current_model == "harmonic":
+        z[14:16] = 0.0
+    gyro = scenario.sensors.yaw_rate if scenario.sensors is not None else None
+    if gyro is not None:
+        z[11] = gyro.bias
+    return z
+
+
+def drawn_prior(scenario: Scenario, seed: int) -> np.ndarray:
+    """Run ``seed``'s prior mean: the truth at ``t = 0`` (:func:`true_initial`) plus a draw
+    from the filter's prior ``N(0, P_0)``, ``P_0 = diag(initial_std^2)``.
+
+    Examples
+    --------
+    >>> from auv_lmpc.scenario import load_scenario
+    >>> sc = load_scenario("case1-current-ekf")
+    >>> z0 = drawn_prior(sc, 3)
+    >>> z0.shape, bool(np.all(z0 == drawn_prior(sc, 3))), bool(np.any(z0 != drawn_prior(sc, 4)))
+    ((16,), True, True)
+    """
+    if scenario.estimator is None:
+        raise ScenarioError(f"{scenario.name}: no [estimator]")
+    std = scenario.estimator.settings().prior_std()
+    rng = np.random.default_rng([PRIOR_STREAM, seed])
+    return true_initial(scenario) + std * rng.standard_normal(len(std))
+
+
 def monte_carlo(
     scenario: Scenario,
     *,
     seeds: int = 50,
     first_seed: int = 0,
     settle: float = 5.0,
+    draw_prior: bool = True,
     on_run: Callable[[int], None] | None = None,
 ) -> ConsistencyResult:
-    """Run ``scenario`` with sensor seeds ``first_seed .. first_seed + seeds - 1``.
+    """Run ``scenario`` with sensor seeds ``first_seed .. first_seed + seeds - 1``, each
+    from its own prior mean :func:`drawn_prior` (or, ``draw_prior=False``, from the
+    scenario's prior).
 
     Raises
     ------
@@ -208,8 +275,13 @@ def monte_carlo(
     t = np.zeros(0)
     used = tuple(range(first_seed, first_seed + seeds))
     for i, seed in enumerate(used):
-        sensors = scenario.sensors.model_copy(update={"seed": seed})
-        run = run_scenario(scenario.model_copy(update={"sensors": sensors}))
+        update: dict[str, Any] = {
+            "sensors": scenario.sensors.model_copy(update={"seed": seed}),
+        }
+        if draw_prior:
+            mean = tuple(float(v) for v in drawn_prior(scenario, seed))
+            update["estimator"] = scenario.estimator.model_copy(update={"initial_mean": mean})
+        run = run_scenario(scenario.model_copy(update=update))
         res = run.result
         est = res.estimation
         if est is None or est.covariance is None:  # pragma: no cover - checked above
@@ -239,6 +311,7 @@ def monte_carlo(
         rmse={k: np.array(v) for k, v in rmse.items()},
         metrics=metrics,
         blocks={k: np.array([n[:size] for n in v]) for k, v in blocks.items()},
+        drawn_prior=draw_prior,
     )
 
 
@@ -264,4 +337,12 @@ def plot_nees(result: ConsistencyResult, path: Any = None, *, title: str = "") -
     return fig
 
 
-__all__ = ["CONSISTENCY_FRACTION", "ConsistencyResult", "monte_carlo", "plot_nees"]
+__all__ = [
+    "CONSISTENCY_FRACTION",
+    "PRIOR_STREAM",
+    "ConsistencyResult",
+    "drawn_prior",
+    "monte_carlo",
+    "plot_nees",
+    "true_initial",
+]

@@ -109,6 +109,10 @@ class EKFSettings:
     max_rejections : consecutive rejections of one sensor after which its next reading is
         accepted regardless of the gate
     max_step : longest RK4 step of the prediction (s)
+    initial_mean : the prior mean of every component of ``z`` (:attr:`names`), or ``None``:
+        the initial state handed to :meth:`ExtendedKalmanFilter.reset`, every disturbance
+        zero (the NEES Monte-Carlo draws it around the truth,
+        :func:`auv_lmpc.estimation.consistency.drawn_prior`)
     """
 
     acceleration_std: tuple[float, float, float] = (0.05, 0.05, 0.05)
@@ -126,6 +130,7 @@ class EKFSettings:
     gate_probability: float = 0.9999
     max_rejections: int = 5
     max_step: float = 0.05
+    initial_mean: tuple[float, ...] | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -184,6 +189,12 @@ class ExtendedKalmanFilter:
                 f" period), got {settings.current_period!r}"
             )
         omega2 = (2.0 * np.pi / settings.current_period) ** 2 if harmonic else 0.0
+        mean = settings.initial_mean
+        if mean is not None and (len(mean) != nz or not np.all(np.isfinite(mean))):
+            raise ValueError(
+                f"initial_mean: needs {nz} finite entries ({', '.join(self.names)}),"
+                f" got {list(mean)!r}"
+            )
 
         def f(zz: ca.SX, TT: ca.SX) -> ca.SX:
             xdot = state_derivative(params, zz[0:6], B @ TT, current=zz[6:8], tau_ext=zz[8:11])
@@ -213,10 +224,12 @@ class ExtendedKalmanFilter:
         self._streak: dict[str, int] = {}
 
     def reset(self, t0: float, state0: np.ndarray) -> None:
-        """Start at ``t0`` from the prior ``z = [state0, 0, ..., 0]``,
-        ``P = diag(prior_std^2)``."""
+        """Start at ``t0`` from the prior ``z = [state0, 0, ..., 0]`` (or
+        ``settings.initial_mean`` when given), ``P = diag(prior_std^2)``."""
         self.z = np.zeros(self.nz)
         self.z[0:6] = np.asarray(state0, dtype=float)
+        if self.settings.initial_mean is not None:
+            self.z = np.array(self.settings.initial_mean, dtype=float)
         self.P = np.diag(np.square(self.settings.prior_std()))
         self.t = float(t0)
         self.updates = 0
