@@ -23,7 +23,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from auv_lmpc.codegen.build import SOURCES
+from auv_lmpc.codegen.build import SOURCES, optimisation
 from auv_lmpc.codegen.generate import CodegenError
 
 ALLOCATORS = ("malloc", "calloc", "realloc", "free")
@@ -107,7 +107,7 @@ class StepAnalysis:
 
     def summary(self) -> str:
         """One Markdown paragraph: the stack bound and the allocation proof."""
-        target = " ".join((Path(self.compiler).name, "-O2", *self.flags))
+        target = " ".join((Path(self.compiler).name, *optimisation(self.compiler), *self.flags))
         if self.stack_bytes is None:
             stack = "`lmpc_step_mem`'s stack has no static bound (an unbounded frame)"
         else:

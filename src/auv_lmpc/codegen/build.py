@@ -1,9 +1,10 @@
 """Compile a generated C package: the shared library Python loads, the example program, a
 cross build, and the cache that builds each configuration once.
 
-Every build uses the flags the package's ``Makefile`` uses (``-std=c99 -O2 -Wall -Wextra
+Every build uses the flags the package's ``Makefile`` uses (``-std=c99 -O3 -Wall -Wextra
 -Werror``; CasADi's generated file with :data:`~auv_lmpc.codegen.generate.CASADI_WARNING_FLAGS`
-added), calling the compiler directly so that no ``make`` is needed.
+added), calling the compiler directly so that no ``make`` is needed; cross builds, measured
+for code size, use ``-O2`` (:func:`optimisation`).
 """
 
 from __future__ import annotations
@@ -35,7 +36,12 @@ from auv_lmpc.codegen.generate import (
 )
 
 WARN = ("-std=c99", "-Wall", "-Wextra", "-Werror")
-OPT = ("-O2",)
+OPT = ("-O3",)
+"""Optimisation of host builds (the shared library, ``example_main``): the same bits as
+``-O2`` (``-std=c99`` allows no fused multiply-adds) and a faster step
+(``docs/embedded.md``)."""
+CROSS_OPT = ("-O2",)
+"""Optimisation of cross builds (:func:`cross_build`): their code size is what is reported."""
 SOURCES = ("lmpc.c", "lmpc_daqp.c", CASADI_FILE, *(f"daqp/src/{n}" for n in DAQP_SOURCES))
 """Every C source of the controller (the example program aside): the step, the DAQP
 glue, CasADi's functions and DAQP itself."""
@@ -44,6 +50,18 @@ CORTEX_M7 = ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb")
 CROSS_COMPILERS = ("aarch64-linux-gnu-gcc", "arm-none-eabi-gcc")
 """Cross compilers :func:`cross_build` knows (bare-metal ``arm-none-eabi`` for a
 Cortex-M7 with its double-precision FPU: :data:`CORTEX_M7`)."""
+
+
+def optimisation(compiler: str) -> tuple[str, ...]:
+    """The optimisation flags a build with ``compiler`` uses: :data:`CROSS_OPT` for one of
+    :data:`CROSS_COMPILERS`, else :data:`OPT`.
+
+    Examples
+    --------
+    >>> optimisation("gcc"), optimisation("/usr/bin/arm-none-eabi-gcc")
+    (('-O3',), ('-O2',))
+    """
+    return CROSS_OPT if Path(compiler).name in CROSS_COMPILERS else OPT
 
 
 def find_compiler() -> str | None:
@@ -87,7 +105,7 @@ def compile_objects(
         objects.append(obj)
         if reuse and obj.exists() and obj.stat().st_mtime >= (package / src).stat().st_mtime:
             continue
-        flags = list(WARN) + list(OPT) + list(extra) + list(callgraph_flags(cc))
+        flags = list(WARN) + list(optimisation(cc)) + list(extra) + list(callgraph_flags(cc))
         if src == CASADI_FILE:
             flags += CASADI_WARNING_FLAGS.split()
         if src.startswith("daqp/"):
@@ -146,7 +164,7 @@ def build_example(
         [
             cc,
             *WARN,
-            *OPT,
+            *optimisation(cc),
             *extra,
             "-Idaqp/include",
             "example_main.c",
@@ -168,7 +186,7 @@ class CodeSize:
     Attributes
     ----------
     compiler : the cross compiler
-    flags : the target flags used (besides the package's ``-std=c99 -O2 -Wall ...``)
+    flags : the target flags used (besides ``-std=c99 -O2 -Wall ...``, :data:`CROSS_OPT`)
     text, data, bss : summed over the controller's own objects (:data:`CONTROLLER_OBJECTS`:
         the step, the DAQP glue, CasADi's functions)
     daqp_text, daqp_data, daqp_bss : summed over DAQP's objects (``daqp/src/*.o``)

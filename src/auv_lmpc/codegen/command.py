@@ -110,7 +110,8 @@ def codegen(
             with (out / "README.md").open("a") as readme:
                 readme.write(
                     "\n## Timings measured when generated\n\n"
-                    f"`auv-lmpc codegen` built the package with `cc -O2` and ran `./example_main`"
+                    f"`auv-lmpc codegen` built the package with `cc {' '.join(cbuild.OPT)}` and ran"
+                    " `./example_main`"
                     f" once on the generating machine ({cpu}): `lmpc_step` median"
                     f" {timing.median_us:.1f} µs, p95 {timing.p95_us:.1f} µs, max"
                     f" {timing.max_us:.1f} µs over the {timing.steps} steps of the scenario"
@@ -138,7 +139,7 @@ def codegen(
         for compiler in compilers:
             with user_errors(scenario):
                 size = cbuild.cross_build(out, compiler)
-            label = " ".join((compiler, "-O2", *size.flags))
+            label = " ".join((compiler, *cbuild.optimisation(compiler), *size.flags))
             table.add_row(
                 f"code size, {label} (text / data / bss): controller",
                 f"{size.text} / {size.data} / {size.bss} bytes",
