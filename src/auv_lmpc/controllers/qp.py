@@ -14,8 +14,9 @@ Three layouts of the same QP (``docs/performance.md`` has the measurements):
 
 :class:`CondensedQP` (``"daqp"``, ``"qpoases"``; the default for short horizons)
     States eliminated, ``X = S T + s``; variables ``T_0..T_{N-1}`` only; dense.
-    Active-set solvers hot-start from the previous active set. Condensing costs
-    ``O(N^2)`` to ``O(N^3)``.
+    Active-set solvers hot-start from the previous active set. Condensed by the backward
+    recursion (``O(N^2)`` small block products, ``S`` never formed; the answer's states
+    by the linearised dynamics).
 :class:`StageQP` (``"hpipm"``; the default for long horizons)
     HPIPM's stage-wise layout (Riccati recursion, linear in ``N``). The rate rows
     ``T_i - T_{i-1}`` couple two stages, so stage ``i`` carries a copy ``P_i = T_{i-1}``
@@ -98,6 +99,11 @@ def _conic(name: str, H: ca.Sparsity, A: ca.Sparsity, options: dict[str, Any]) -
     opts = {**DEFAULT_QP_OPTIONS.get(name, {}), **options}
     opts["error_on_fail"] = True  # a failed solve raises from the enclosing function
     return ca.conic(f"lmpc_qp_{plugin}", plugin, {"h": H, "a": A}, opts)
+
+
+def _diag(v: np.ndarray) -> ca.DM:
+    """``diag(v)`` with only the diagonal stored (no products with its zeros)."""
+    return ca.DM(ca.Sparsity.diag(len(v)), np.asarray(v, dtype=float))
 
 
 class _OCPPieces:
@@ -276,20 +282,36 @@ class CondensedQP(QPIteration):
         N, nu = ocp.N, ocp.nu
         pc = _OCPPieces(ocp, ca.MX)
         n_u = N * nu
-        # X_k = S_k U + s_k, S_k = [A_{k-1} S_{k-1} | B_{k-1} | 0]
-        S_list: list[ca.MX] = []
-        s_list: list[ca.MX] = []
-        for k in range(N):
-            head = [ca.mtimes(pc.A[k], S_list[-1][:, : k * nu])] if k > 0 else []
-            tail = [ca.MX(NX, (N - k - 1) * nu)] if k < N - 1 else []
-            S_list.append(ca.horzcat(*head, pc.B[k], *tail))
-            s_list.append(pc.r[k] if k == 0 else ca.mtimes(pc.A[k], s_list[-1]) + pc.r[k])
-        S_all = ca.vertcat(*S_list)
-        s_all = ca.vertcat(*s_list)
-        W = np.concatenate([np.tile(pc.Q, N - 1), pc.P])  # weights of X_1..X_N
-        WS = ca.mtimes(ca.DM(ca.Sparsity.diag(W.size), 2 * W), S_all)
-        H = ca.mtimes(S_all.T, WS) + ca.DM(np.diag(np.tile(2 * pc.R, N)))
-        q = ca.mtimes(WS.T, s_all - ca.vec(pc.ref[:, 1:]))
+        # Free response s_k (X_k at T = 0): s_1 = r_0, s_{k+1} = A_k s_k + r_k.
+        s_free: list[ca.MX] = [pc.r[0]]
+        for k in range(1, N):
+            s_free.append(ca.mtimes(pc.A[k], s_free[-1]) + pc.r[k])
+        # Backward condensing, O(N^2): with P_N = W_N, P_k = W_k + A_k^T P_{k+1} A_k and
+        # g_N = W_N (s_N - ref_N), g_k = W_k (s_k - ref_k) + A_k^T g_{k+1} (W_k = 2 Q,
+        # W_N = 2 P), the Hessian's blocks are H_jj = B_j^T P_{j+1} B_j + 2 R and
+        # H_ij = B_i^T A_{i+1}^T ... A_j^T P_{j+1} B_j (i < j), the gradient q_j = B_j^T g_{j+1}:
+        # the cost sum_k |X_k - ref_k|^2_{W_k} + |T|^2_{2R} of X = S T + s, without forming S.
+        A_T = [None] + [pc.A[k].T for k in range(1, N)]
+        B_T = [pc.B[j].T for j in range(N)]
+        W = [_diag(2 * pc.Q)] * N + [_diag(2 * pc.P)]  # W[k] for k >= 1
+        P_k: list[Any] = [None] * (N + 1)
+        g_k: list[Any] = [None] * (N + 1)
+        P_k[N] = W[N]
+        g_k[N] = ca.mtimes(W[N], s_free[N - 1] - pc.ref[:, N])
+        for k in range(N - 1, 0, -1):
+            P_k[k] = W[k] + ca.mtimes(ca.mtimes(A_T[k], P_k[k + 1]), pc.A[k])
+            g_k[k] = ca.mtimes(W[k], s_free[k - 1] - pc.ref[:, k]) + ca.mtimes(A_T[k], g_k[k + 1])
+        blocks: list[list[Any]] = [[None] * N for _ in range(N)]
+        R2 = _diag(2 * pc.R)
+        for j in range(N):
+            G = ca.mtimes(P_k[j + 1], pc.B[j])
+            blocks[j][j] = ca.mtimes(B_T[j], G) + R2
+            for i in range(j - 1, -1, -1):
+                G = ca.mtimes(A_T[i + 1], G)
+                blocks[i][j] = ca.mtimes(B_T[i], G)
+                blocks[j][i] = blocks[i][j].T
+        H = ca.blockcat(blocks)
+        q = ca.vertcat(*(ca.mtimes(B_T[j], g_k[j + 1]) for j in range(N)))
         D = np.zeros(((N - 1) * nu, n_u))  # -dT <= T_k - T_{k-1} <= dT   (9e)
         for k in range(1, N):
             D[(k - 1) * nu : k * nu, k * nu : (k + 1) * nu] = np.eye(nu)
@@ -306,7 +328,18 @@ class CondensedQP(QPIteration):
         data = ca.Function(
             "condensed_qp_data",
             [pc.w_bar, pc.p],
-            [ca.densify(H), q, ca.densify(A), lbA, ubA, lbu, ubu, S_all, s_all],
+            [
+                ca.densify(H),
+                q,
+                ca.densify(A),
+                lbA,
+                ubA,
+                lbu,
+                ubu,
+                ca.horzcat(*pc.A[1:]) if N > 1 else ca.MX(NX, 0),
+                ca.horzcat(*pc.B),
+                ca.horzcat(*pc.r),
+            ],
         )
         conic = _conic(
             solver, ca.Sparsity.dense(n_u, n_u), ca.Sparsity.dense(A.shape[0], n_u), options or {}
@@ -314,11 +347,14 @@ class CondensedQP(QPIteration):
         self.n_z = n_u
 
         def build_w(U: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
-            X = ca.reshape(ca.mtimes(outs[7], U) + outs[8], NX, N)
+            # the states by the linearised dynamics, X_{k+1} = A_k X_k + B_k T_k + r_k
             Um = ca.reshape(U, nu, N)
             parts: list[ca.MX] = [pp[:NX]]
+            X = ca.MX(NX, 1)
             for k in range(N):
-                parts += [Um[:, k], X[:, k]]
+                step = ca.mtimes(outs[8][:, k * nu : (k + 1) * nu], Um[:, k]) + outs[9][:, k]
+                X = step if k == 0 else ca.mtimes(outs[7][:, (k - 1) * NX : k * NX], X) + step
+                parts += [Um[:, k], X]
             return ca.vertcat(*parts)
 
         self._wrap(data, build_w, conic, ocp, compile_data, shift=shift)
