@@ -9,6 +9,7 @@ and every status must be equal. Each configuration's C is compiled once (user ca
 
 from __future__ import annotations
 
+import ctypes
 import re
 import shutil
 import subprocess
@@ -132,6 +133,53 @@ def test_held_out_scenario_exercises_another_horizon_and_period(pairs: dict[str,
     assert c.iterations[0] > 1 and np.all(c.iterations[1:] >= 1)
 
 
+def estimated_loop(sc: Scenario) -> tuple[SimulationResult, Any]:
+    """The closed loop on the scenario's sensors and estimator (as ``auv-lmpc run``)."""
+    ref = sc.build_reference()
+    ctrl = sc.build_controller(ref)
+    res = simulate(
+        sc.build_plant(),
+        ctrl,
+        ref,
+        state0=sc.initial_state.state,
+        duration=sc.duration,
+        feedback=sc.build_feedback(),
+    )
+    return res, ctrl
+
+
+@needs_cc
+def test_offset_free_in_c_applies_the_python_thrusts() -> None:
+    """case1-current-ekf (10 s): the EKF's current and force bias reach the generated law
+    and predictor (lmpc_set_disturbance) each step; thrusts and statuses as in Python."""
+    sc = load_scenario("case1-current-ekf").model_copy(update={"duration": 10.0})
+    cfg = sc.controller
+    assert isinstance(cfg, LMPCConfig) and cfg.offset_free
+    sc = sc.model_copy(update={"controller": cfg.model_copy(update={"deadline": 60.0})})
+    py, _ = estimated_loop(with_solver(sc, "rti"))
+    c, ctrl = estimated_loop(with_solver(sc, "rti-c"))
+    assert isinstance(ctrl, CompiledLMPC) and ctrl.offset_free
+    assert len(c.status) == 50
+    assert float(np.max(np.abs(c.commands - py.commands))) <= TOL
+    assert c.status == py.status
+    np.testing.assert_allclose(c.contraction_margin, py.contraction_margin, atol=1e-8)
+    # the estimate is in use: a current of about 0.25 m/s and a few N of bias
+    d = ctrl.disturbance
+    assert d is not None and np.hypot(d[0], d[1]) > 0.1
+    # without the estimate (the nominal controller) the thrusts differ by far more
+    nominal = sc.model_copy(
+        update={"controller": sc.controller.model_copy(update={"offset_free": False})}
+    )
+    plain, _ = estimated_loop(with_solver(nominal, "rti"))
+    assert float(np.max(np.abs(plain.commands - c.commands))) > 1.0
+    # a non-finite disturbance is refused by the C (the previous one is kept) and by Python
+    bad = np.array([np.nan, 0.0, 0.0, 0.0, 0.0])
+    as_ptr = bad.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    assert ctrl._lib.lmpc_set_disturbance_mem(ctrl._mem_ptr, as_ptr) == -1
+    with pytest.raises(ValueError, match="5 finite numbers"):
+        ctrl.set_disturbance(bad)
+
+
 @pytest.fixture(scope="module")
 def controller() -> CompiledLMPC:
     if cbuild.find_compiler() is None:
@@ -217,9 +265,6 @@ def test_rti_c_refuses_what_the_c_does_not_implement() -> None:
     zero_r = cfg.model_copy(update={"solver": "rti-c", "R": (1e-4, 0.0, 1e-4, 1e-4)})
     with pytest.raises(CodegenError, match="controller.R"):
         zero_r.build(sc.vehicle_params, sc.build_reference())
-    offset_free = cfg.model_copy(update={"solver": "rti-c", "offset_free": True})
-    with pytest.raises(CodegenError, match="controller.offset_free = True.*solver = 'rti'"):
-        offset_free.build(sc.vehicle_params, sc.build_reference())
 
 
 @pytest.fixture(scope="module")

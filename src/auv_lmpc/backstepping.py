@@ -107,6 +107,17 @@ class BacksteppingLaw:
         # Evaluating the expanded CasADi graph from one stacked vector is about twice as fast
         # as the same expressions on NumPy scalars (one call, one conversion each way).
         self._packed = ca.Function("backstepping_packed", [z], [ca.vertcat(*terms)]).expand()
+        # The offset-free law (module docstring) in the same graph: tau_h - w(x, d) and the
+        # offset + sigma^T w, w = disturbance_force(x, d); one CasADi function, so the
+        # generated C (rti-c) computes the same bits.
+        d = ca.SX.sym("d", 5)
+        w = disturbance_force(params, z[0:6], d[0:2], d[2:5])
+        tau, V, sigma, offset, e, s = terms
+        self._packed_disturbed = ca.Function(
+            "backstepping_packed_disturbed",
+            [z, d],
+            [ca.vertcat(tau - w, V, sigma, offset + ca.dot(sigma, w), e, s)],
+        ).expand()
 
     def evaluate(
         self,
@@ -120,12 +131,11 @@ class BacksteppingLaw:
         (``tau_h - w`` and ``V_dot`` offset ``+ sigma^T w``, module docstring)."""
         state = np.asarray(state, dtype=float)
         z = np.concatenate((state, ref.eta_d[i], ref.eta_d_dot[i], ref.eta_d_ddot[i]))
-        out = np.asarray(self._packed(z)).reshape(-1)
+        if disturbance is None:
+            out = np.asarray(self._packed(z)).reshape(-1)
+        else:
+            out = np.asarray(self._packed_disturbed(z, disturbance)).reshape(-1)
         tau, sigma, offset = out[0:3], out[4:7], float(out[7])
-        if disturbance is not None:
-            w = disturbance_force(self.params, state, disturbance[0:2], disturbance[2:5])
-            tau = tau - w
-            offset += float(sigma @ w)
         return BacksteppingOutput(
             tau=tau,
             V=float(out[3]),

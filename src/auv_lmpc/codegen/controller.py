@@ -29,6 +29,7 @@ from auv_lmpc.codegen.build import build_shared, cache_key, cache_root, require_
 from auv_lmpc.codegen.generate import CodegenError, CodegenOptions, write_package
 from auv_lmpc.controllers.base import ControlStep, StepStatus
 from auv_lmpc.controllers.lmpc_base import LMPCProblem, resolve_deadline
+from auv_lmpc.controllers.ocp import N_DISTURBANCE
 
 _STATUS = (
     StepStatus.OPTIMAL,
@@ -56,6 +57,7 @@ _SUPPORTED_FIELDS = {
     "contraction_form",
     "rk4_substeps",
     "name",
+    "offset_free",
 }
 _LOCKS: dict[str, threading.Lock] = {}
 
@@ -77,6 +79,7 @@ _KNOWN_CONFIG = {
         "ipopt",
         "solver",
         "qp",
+        "offset_free",
     },
     "qp.": {"solver", "max_sqp_iterations", "sqp_tol", "line_search", "compile"},
 }
@@ -162,6 +165,7 @@ def describe_problem(problem: LMPCProblem, options: CodegenOptions) -> dict[str,
         "contraction": problem.contraction,
         "contraction_form": problem.contraction_form,
         "rk4_substeps": problem.rk4_substeps,
+        "offset_free": problem.offset_free,
         "options": dataclasses.asdict(options),
     }
 
@@ -264,11 +268,16 @@ class CompiledLMPC:
         lib.lmpc_reset_mem.argtypes = [ctypes.c_void_p, ctypes.c_double, dbl_p, dbl_p]
         lib.lmpc_init_mem.argtypes = [ctypes.c_void_p]
         lib.lmpc_set_qp_iteration_limit_mem.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        lib.lmpc_set_disturbance_mem.argtypes = [ctypes.c_void_p, dbl_p]
+        lib.lmpc_set_disturbance_mem.restype = ctypes.c_int
         self._lib = lib
         self._mem = ctypes.create_string_buffer(lib.lmpc_memory_size())
         self._out = out_type()
+        self.offset_free = problem.offset_free
         self._x = np.zeros(6)
         self._T0 = np.zeros(nu)
+        self._d = np.zeros(N_DISTURBANCE)
+        self._d_ptr = self._d.ctypes.data_as(dbl_p)
         self._x_ptr = self._x.ctypes.data_as(dbl_p)
         self._T0_ptr = self._T0.ctypes.data_as(dbl_p)
         self._out_ptr = ctypes.addressof(self._out)
@@ -286,8 +295,31 @@ class CompiledLMPC:
         """Forget the warm start; ``command0`` is the thrust applied before ``t0``."""
         self._x[:] = np.asarray(state0, dtype=float)
         self._T0[:] = np.asarray(command0, dtype=float)
+        self._d[:] = 0.0  # as lmpc_reset does
         with self._lock:
             self._lib.lmpc_reset_mem(self._mem_ptr, float(t0), self._x_ptr, self._T0_ptr)
+
+    def set_disturbance(self, disturbance: np.ndarray) -> None:
+        """The estimated ``[V_x, V_y, b_u, b_v, b_r]`` the generated law and predictor use
+        from the next step on (``lmpc_set_disturbance``; ignored unless ``offset_free``).
+
+        Raises
+        ------
+        ValueError
+            Unless ``disturbance`` is 5 finite numbers.
+        """
+        d = np.asarray(disturbance, dtype=float).reshape(-1)
+        if d.size != N_DISTURBANCE or not np.all(np.isfinite(d)):
+            raise ValueError(f"the disturbance must be {N_DISTURBANCE} finite numbers, got {d}")
+        self._d[:] = d
+        with self._lock:
+            self._lib.lmpc_set_disturbance_mem(self._mem_ptr, self._d_ptr)
+
+    @property
+    def disturbance(self) -> np.ndarray | None:
+        """The disturbance the generated law and predictor use (``None`` unless
+        offset-free)."""
+        return self._d.copy() if self.offset_free else None
 
     def set_qp_iteration_limit(self, limit: int) -> None:
         """Bound DAQP's iterations per QP (``0``: DAQP's default; ``-1``: zero iterations,

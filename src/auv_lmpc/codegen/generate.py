@@ -4,7 +4,8 @@ One source of truth: the C is generated from the very CasADi functions the Pytho
 real-time-iteration controller (:class:`~auv_lmpc.controllers.rti.RealTimeLMPC`) runs:
 
 ``lmpc_cg_reference``        :class:`~auv_lmpc.reference.Reference`'s curve and its derivatives
-``lmpc_cg_law``              the backstepping law and its Lyapunov data
+``lmpc_cg_law``              the backstepping law and its Lyapunov data (offset-free: with the
+                             estimated disturbance, ``BacksteppingLaw._packed_disturbed``)
 ``lmpc_cg_F``                the RK4 predictor (the auxiliary roll-out)
 ``lmpc_cg_iterate``          QP data, DAQP solve and map back to ``w`` (one SQP step)
 ``lmpc_cg_iterate_shifted``  the same at the shifted previous solution (one RTI step)
@@ -41,6 +42,7 @@ from auv_lmpc.controllers.lmpc_base import (
     resolve_deadline,
 )
 from auv_lmpc.controllers.merit import ARMIJO, MAX_HALVINGS, ROUNDOFF
+from auv_lmpc.controllers.ocp import N_DISTURBANCE
 from auv_lmpc.controllers.qp import CondensedQP
 from auv_lmpc.controllers.rti import RealTimeLMPC
 from auv_lmpc.integrators import rk4_step
@@ -220,22 +222,29 @@ def step_functions(controller: RealTimeLMPC) -> list[ca.Function]:
     if shifted is None or qp.compiled:  # pragma: no cover - built below without either
         raise RuntimeError("the QP iteration must be built with the shift and uncompiled")
     ref_fun = controller.reference._fun
-    law_fun = controller.law._packed
     t = ca.MX.sym("t")  # MX: a path reference's curve is a CasADi B-spline (MX only)
     z = ca.SX.sym("z", 15)
     x = ca.SX.sym("x", 6)
     T = ca.SX.sym("T", controller.params.n_thrusters)
     x_ref1 = ca.SX.sym("x_ref1", 6)
-    V_next, grad = controller.next_lyapunov.function(x, T, x_ref1)
+    # offset-free: the estimated disturbance theta is the last input of the law, the
+    # predictor and the sampled value (and the last entries of the QP parameters p)
+    theta = [ca.SX.sym("theta", N_DISTURBANCE)] if controller.offset_free else []
+    law = (
+        controller.law._packed_disturbed(z, *theta) if theta else controller.law._packed(z)
+    )
+    V_next, grad = controller.next_lyapunov.function(x, T, x_ref1, *theta)
     wb = ca.MX.sym("w_bar", controller.ocp.n_w)
     pp = ca.MX.sym("p", controller.ocp.p.shape[0])
     return [
         ca.Function("lmpc_cg_reference", [t], [ca.densify(ref_fun(t))]),
-        ca.Function("lmpc_cg_law", [z], [ca.densify(law_fun(z))]),
-        ca.Function("lmpc_cg_F", [x, T], [ca.densify(controller.ocp.F(x, T))]),
+        ca.Function("lmpc_cg_law", [z, *theta], [ca.densify(law)]),
+        ca.Function("lmpc_cg_F", [x, T, *theta], [ca.densify(controller.ocp.F(x, T, *theta))]),
         ca.Function("lmpc_cg_iterate", [wb, pp], [ca.densify(qp.iterate(wb, pp))]),
         ca.Function("lmpc_cg_iterate_shifted", [wb, pp], [ca.densify(shifted(wb, pp))]),
-        ca.Function("lmpc_cg_sampled", [x, T, x_ref1], [ca.densify(V_next), ca.densify(grad)]),
+        ca.Function(
+            "lmpc_cg_sampled", [x, T, x_ref1, *theta], [ca.densify(V_next), ca.densify(grad)]
+        ),
         _dense("lmpc_cg_merit", controller.line_search._terms),
         _dense("lmpc_cg_merit_grad", controller.line_search._with_gradient),
     ]
@@ -329,8 +338,10 @@ def write_package(
         "NP": int(ctrl.ocp.p.shape[0]),
         "NZ": ctrl.qp.n_z,
         "NA": (N - 1) * nu + (1 if problem.contraction else 0),
-        "SZ_ARG": max(int(f.sz_arg()) for f in funs),
-        "SZ_RES": max(int(f.sz_res()) for f in funs),
+        "NTHETA": ctrl.ocp.n_theta,
+        # lmpc.c sets up to 4 arguments and 3 results of a call itself
+        "SZ_ARG": max(4, *(int(f.sz_arg()) for f in funs)),
+        "SZ_RES": max(3, *(int(f.sz_res()) for f in funs)),
         "SZ_IW": max(1, max(int(f.sz_iw()) for f in funs)),
         "SZ_W": max(int(f.sz_w()) for f in funs),
     }
@@ -358,6 +369,12 @@ def write_package(
         "B_ROWS": _c_rows(params.B),
         **allocator_constants(ctrl.allocator),
         "CONTRACTION": "1" if problem.contraction else "0",
+        "OFFSET_FREE": "1" if problem.offset_free else "0",
+        "OFFSET_FREE_WORD": (
+            "offset-free (estimated disturbance: lmpc_set_disturbance)"
+            if problem.offset_free
+            else "nominal"
+        ),
         "SAMPLED": "1" if sampled else "0",
         "SAMPLED_TOL_ABS": _c(SAMPLED_TOL_ABS),
         "SAMPLED_TOL_REL": _c(SAMPLED_TOL_REL),
@@ -438,10 +455,10 @@ def memory_bytes(sizes: dict[str, int], pointer_bytes: int = 8) -> int:
     >>> sizes = {"N": 1, "NU": 1, "NW": 8, "NP": 16, "SZ_ARG": 1, "SZ_RES": 1, "SZ_IW": 1,
     ...          "SZ_W": 1}
     >>> memory_bytes(sizes), memory_bytes(sizes, pointer_bytes=4)
-    (568, 560)
+    (608, 600)
     """
     fields = [
-        (8, 8, 3 * sizes["NW"] + sizes["NP"] + 11 * (sizes["N"] + 1) + sizes["NU"] + 2),
+        (8, 8, 3 * sizes["NW"] + sizes["NP"] + 11 * (sizes["N"] + 1) + sizes["NU"] + 2 + 5),
         (4, 4, 3),  # has_w, ready, qp_iter_limit
         (pointer_bytes, pointer_bytes, sizes["SZ_ARG"] + sizes["SZ_RES"]),
         (8, 8, sizes["SZ_IW"]),  # long long

@@ -5,7 +5,8 @@
  *     auv-lmpc codegen @SCENARIO_ARG@ --out DIR
  *
  * Horizon N = @N@, sampling period delta = @DELTA@ s, @NU@ thrusters, contraction
- * constraint @CONTRACTION_WORD@, QP solver DAQP (condensed QP, @NZ@ variables).
+ * constraint @CONTRACTION_WORD@, QP solver DAQP (condensed QP, @NZ@ variables),
+ * model @OFFSET_FREE_WORD@.
  */
 #ifndef LMPC_H
 #define LMPC_H
@@ -18,7 +19,9 @@ extern "C" {
 #define LMPC_NU @NU@                  /* thrusts T (N) */
 #define LMPC_N @N@                   /* horizon (samples) */
 #define LMPC_NW @NW@                 /* decision vector [X_0, T_0, ..., T_{N-1}, X_N] */
-#define LMPC_NP @NP@                 /* QP parameters [x0, T_prev, x_ref(0..N), c, d] */
+#define LMPC_NP @NP@                 /* QP parameters [x0, T_prev, x_ref(0..N), c, d, theta] */
+#define LMPC_OFFSET_FREE @OFFSET_FREE@           /* 1: the law and the predictor use the estimated disturbance */
+#define LMPC_NTHETA @NTHETA@             /* entries of theta in the QP parameters (5 if offset-free, else 0) */
 #define LMPC_NZ @NZ@                 /* condensed QP variables (the thrusts T_0..T_{N-1}) */
 #define LMPC_NA @NA@                 /* condensed QP rows (rate limits, contraction row) */
 #define LMPC_MEMORY_BYTES_LP64 @MEMORY_BYTES@   /* sizeof(lmpc_memory), 64-bit targets */
@@ -70,6 +73,7 @@ typedef struct {
     double T_prev[LMPC_NU];        /* the thrust applied at the previous step (N) */
     double psi_anchor;             /* the unwrapped reference heading at psi_anchor_t (rad) */
     double psi_anchor_t;
+    double disturbance[5];         /* [V_x, V_y, b_u, b_v, b_r] (m/s, m/s, N, N, N m) */
     int has_w;
     int ready;
     int qp_iter_limit;             /* DAQP iteration limit, 0: DAQP's default */
@@ -88,12 +92,19 @@ int lmpc_step(double t, const double x[LMPC_NX], lmpc_output* out);
 /* Bound DAQP's iterations per QP (0: DAQP's default, -1: none, every QP fails); a solve
  * that hits the limit falls back to T_h. */
 void lmpc_set_qp_iteration_limit(int limit);
+/* Offset-free (LMPC_OFFSET_FREE): the estimated disturbance d = [V_x, V_y, b_u, b_v, b_r]
+ * (earth-fixed current in m/s, body-frame force bias in N, N, N m) the law compensates
+ * and the predictor integrates, from the next lmpc_step on (lmpc_reset sets it to zero).
+ * Returns 0, or -1 (and keeps the previous value) if an entry is not finite; ignored by
+ * a package generated without offset_free. */
+int lmpc_set_disturbance(const double d[5]);
 
 /* The same on caller-supplied memory (one lmpc_memory per controller instance). */
 int lmpc_init_mem(lmpc_memory* m);
 int lmpc_reset_mem(lmpc_memory* m, double t0, const double x0[LMPC_NX], const double T_prev[LMPC_NU]);
 int lmpc_step_mem(lmpc_memory* m, double t, const double x[LMPC_NX], lmpc_output* out);
 void lmpc_set_qp_iteration_limit_mem(lmpc_memory* m, int limit);
+int lmpc_set_disturbance_mem(lmpc_memory* m, const double d[5]);
 /* sizeof(lmpc_memory) and sizeof(lmpc_output), for bindings that allocate them. */
 int lmpc_memory_size(void);
 int lmpc_output_size(void);
