@@ -125,6 +125,7 @@ class BenchRow:
     position_error: list[float] = field(repr=False, default_factory=list)
     c_step_median_us: float | None = None
     c_step_p95_us: float | None = None
+    c_step_p99_us: float | None = None
     c_step_max_us: float | None = None
 
 
@@ -237,7 +238,7 @@ def run_one(
 def c_driver_row(sc: Scenario, repeats: int = C_DRIVER_REPEATS) -> dict[str, float]:
     """The ``rti-c`` step timed from C: ``example_main`` of the scenario's cached package
     (the library ``rti-c`` loads), its closed loop from the scenario's initial state run
-    ``repeats`` times (µs: median, p95, max over all steps)."""
+    ``repeats`` times (µs: median, p95, p99, max over all steps)."""
     from auv_lmpc.codegen.build import build_example, run_example
     from auv_lmpc.codegen.controller import compiled_library
     from auv_lmpc.codegen.generate import CodegenOptions
@@ -260,6 +261,7 @@ def c_driver_row(sc: Scenario, repeats: int = C_DRIVER_REPEATS) -> dict[str, flo
     return {
         "c_step_median_us": timing.median_us,
         "c_step_p95_us": timing.p95_us,
+        "c_step_p99_us": timing.p99_us,
         "c_step_max_us": timing.max_us,
     }
 
@@ -504,7 +506,8 @@ def table_rows(report: BenchReport) -> list[list[str]]:
                 str(r.limit_violations),
                 "—"
                 if r.c_step_median_us is None
-                else f"{r.c_step_median_us:.1f} (p95 {r.c_step_p95_us:.1f})",
+                else f"{r.c_step_median_us:.1f} (p95 {r.c_step_p95_us:.1f},"
+                f" p99 {r.c_step_p99_us:.1f})",
             ]
         )
     return rows

@@ -346,6 +346,7 @@ class ExampleTiming:
     steps: int
     median_us: float
     p95_us: float
+    p99_us: float
     max_us: float
     mean_us: float
     fallbacks: int
@@ -375,8 +376,8 @@ def run_example(
     if proc.returncode != 0:
         raise CodegenError(f"example_main failed: {proc.stderr.strip()[:500]}")
     m = re.search(
-        r"over (\d+) steps .*median ([\d.]+) us, p95 ([\d.]+) us, max ([\d.]+) us, "
-        r"mean ([\d.]+) us; fallbacks (\d+)",
+        r"over (\d+) steps .*median ([\d.]+) us, p95 ([\d.]+) us, p99 ([\d.]+) us, "
+        r"max ([\d.]+) us, mean ([\d.]+) us; fallbacks (\d+)",
         proc.stderr,
     )
     if m is None:  # pragma: no cover - the template prints this line
@@ -385,8 +386,9 @@ def run_example(
         steps=int(m.group(1)),
         median_us=float(m.group(2)),
         p95_us=float(m.group(3)),
-        max_us=float(m.group(4)),
-        mean_us=float(m.group(5)),
-        fallbacks=int(m.group(6)),
+        p99_us=float(m.group(4)),
+        max_us=float(m.group(5)),
+        mean_us=float(m.group(6)),
+        fallbacks=int(m.group(7)),
         csv=proc.stdout,
     )

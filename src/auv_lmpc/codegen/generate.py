@@ -230,9 +230,7 @@ def step_functions(controller: RealTimeLMPC) -> list[ca.Function]:
     # offset-free: the estimated disturbance theta is the last input of the law, the
     # predictor and the sampled value (and the last entries of the QP parameters p)
     theta = [ca.SX.sym("theta", N_DISTURBANCE)] if controller.offset_free else []
-    law = (
-        controller.law._packed_disturbed(z, *theta) if theta else controller.law._packed(z)
-    )
+    law = controller.law._packed_disturbed(z, *theta) if theta else controller.law._packed(z)
     V_next, grad = controller.next_lyapunov.function(x, T, x_ref1, *theta)
     wb = ca.MX.sym("w_bar", controller.ocp.n_w)
     pp = ca.MX.sym("p", controller.ocp.p.shape[0])

@@ -94,9 +94,9 @@ int main(int argc, char** argv) {
         for (k = 0; k < n; k++) sum += times[k];
         fprintf(stderr,
                 "# lmpc_step over %ld steps (%ld runs of %ld, N = %d): median %.2f us, "
-                "p95 %.2f us, max %.2f us, mean %.2f us; fallbacks %ld\n",
+                "p95 %.2f us, p99 %.2f us, max %.2f us, mean %.2f us; fallbacks %ld\n",
                 n, repeats, steps, LMPC_N, times[n / 2], times[(long)(0.95 * (double)(n - 1))],
-                times[n - 1], sum / (double)n, fallbacks);
+                times[(long)(0.99 * (double)(n - 1))], times[n - 1], sum / (double)n, fallbacks);
         fprintf(stderr, "# memory: sizeof(lmpc_memory) = %d bytes\n", lmpc_memory_size());
     }
     free(times);
