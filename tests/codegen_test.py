@@ -24,7 +24,7 @@ from auv_lmpc.cli import app
 from auv_lmpc.codegen import build as cbuild
 from auv_lmpc.codegen.controller import CompiledLMPC
 from auv_lmpc.codegen.generate import CodegenError, daqp_bytes, memory_bytes, plant_function
-from auv_lmpc.controllers.base import StepStatus
+from auv_lmpc.controllers.base import DisturbanceError, StepStatus
 from auv_lmpc.scenario import LMPCConfig, Scenario, load_scenario
 from auv_lmpc.simulation import SimulationResult, simulate
 
@@ -176,7 +176,7 @@ def test_offset_free_in_c_applies_the_python_thrusts() -> None:
     bad = np.array([np.nan, 0.0, 0.0, 0.0, 0.0])
     as_ptr = bad.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
     assert ctrl._lib.lmpc_set_disturbance_mem(ctrl._mem_ptr, as_ptr) == -1
-    with pytest.raises(ValueError, match="5 finite numbers"):
+    with pytest.raises(DisturbanceError, match="V_x = nan is not finite"):
         ctrl.set_disturbance(bad)
 
 

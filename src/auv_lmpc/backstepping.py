@@ -32,6 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from auv_lmpc._backend import components, matvec, ops_for
+from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import ReferenceSample
 from auv_lmpc.vehicle import VehicleParams, coriolis, damping, disturbance_force
@@ -107,6 +108,7 @@ class BacksteppingLaw:
         # Evaluating the expanded CasADi graph from one stacked vector is about twice as fast
         # as the same expressions on NumPy scalars (one call, one conversion each way).
         self._packed = ca.Function("backstepping_packed", [z], [ca.vertcat(*terms)]).expand()
+        self._packed_call = BufferedFunction(self._packed)
         # The offset-free law (module docstring) in the same graph: tau_h - w(x, d) and the
         # offset + sigma^T w, w = disturbance_force(x, d); one CasADi function, so the
         # generated C (rti-c) computes the same bits.
@@ -118,6 +120,7 @@ class BacksteppingLaw:
             [z, d],
             [ca.vertcat(tau - w, V, sigma, offset + ca.dot(sigma, w), e, s)],
         ).expand()
+        self._packed_disturbed_call = BufferedFunction(self._packed_disturbed)
 
     def evaluate(
         self,
@@ -130,11 +133,15 @@ class BacksteppingLaw:
         ``disturbance`` ``[V_x, V_y, b_u, b_v, b_r]`` on the disturbance-aware model
         (``tau_h - w`` and ``V_dot`` offset ``+ sigma^T w``, module docstring)."""
         state = np.asarray(state, dtype=float)
-        z = np.concatenate((state, ref.eta_d[i], ref.eta_d_dot[i], ref.eta_d_ddot[i]))
-        if disturbance is None:
-            out = np.asarray(self._packed(z)).reshape(-1)
-        else:
-            out = np.asarray(self._packed_disturbed(z, disturbance)).reshape(-1)
+        call = self._packed_call if disturbance is None else self._packed_disturbed_call
+        z = call.inputs[0]
+        z[0:6] = state
+        z[6:9] = ref.eta_d[i]
+        z[9:12] = ref.eta_d_dot[i]
+        z[12:15] = ref.eta_d_ddot[i]
+        if disturbance is not None:
+            call.inputs[1][:] = disturbance
+        out = call.evaluate()[0]
         tau, sigma, offset = out[0:3], out[4:7], float(out[7])
         return BacksteppingOutput(
             tau=tau,

@@ -27,7 +27,7 @@ from auv_lmpc.allocation import ENUMERATED_THRUSTERS
 from auv_lmpc.backstepping import BacksteppingLaw
 from auv_lmpc.codegen.build import build_shared, cache_key, cache_root, require_compiler
 from auv_lmpc.codegen.generate import CodegenError, CodegenOptions, write_package
-from auv_lmpc.controllers.base import ControlStep, StepStatus
+from auv_lmpc.controllers.base import ControlStep, StepStatus, checked_disturbance
 from auv_lmpc.controllers.lmpc_base import LMPCProblem, resolve_deadline
 from auv_lmpc.controllers.ocp import N_DISTURBANCE
 
@@ -305,13 +305,10 @@ class CompiledLMPC:
 
         Raises
         ------
-        ValueError
-            Unless ``disturbance`` is 5 finite numbers.
+        DisturbanceError
+            If it is not five finite numbers (the previous disturbance is kept).
         """
-        d = np.asarray(disturbance, dtype=float).reshape(-1)
-        if d.size != N_DISTURBANCE or not np.all(np.isfinite(d)):
-            raise ValueError(f"the disturbance must be {N_DISTURBANCE} finite numbers, got {d}")
-        self._d[:] = d
+        self._d[:] = checked_disturbance(disturbance)
         with self._lock:
             self._lib.lmpc_set_disturbance_mem(self._mem_ptr, self._d_ptr)
 
