@@ -15,8 +15,9 @@ For a dynamic-LMPC scenario it reports
   where ``tau_h`` was not attained after entering the augmented set);
 * the continuous-time statement [T4]: decay rate ``gamma`` of (3.8), the time constant
   ``1 / gamma`` and the constant force disturbance the set ``{V <= rho}`` tolerates,
-  ``gamma sqrt(2 rho min M_ii)`` (§9), against the largest force by which the scenario's
-  plant departs from the model along its run (:func:`auv_lmpc.guarantees.disturbance_force`);
+  ``gamma sqrt(2 rho lambda_min(M))`` (§9), both with the full inertia matrix, against the
+  largest force by which the scenario's plant departs from the model along its run
+  (:func:`auv_lmpc.guarantees.disturbance_force`);
 * the instantaneous sampled-data theorem [T5]: a sampled ``L`` and the largest
   ``delta = 2 gamma rho / L`` for which its hypothesis ``beta / gamma <= rho`` can hold;
 * the sampled-data theorem [T5s] at the scenario's own ``delta``
@@ -42,12 +43,14 @@ from typing import Any
 import numpy as np
 
 from auv_lmpc.backstepping import BacksteppingLaw
+from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.controllers.contraction import SampledContraction
 from auv_lmpc.guarantees import (
     count_rises,
     decay_rate,
     disturbance_force,
     one_step_bound,
+    tolerated_force,
     vdot_time_lipschitz,
 )
 from auv_lmpc.level_sets import ROAError, dynamic_lmpc_config, scenario_level_sets
@@ -75,6 +78,8 @@ class CertifySettings:
     certificate_seconds : budget of the certified level (``0``: not computed)
     certificate_tol : its target gap to the smallest counterexample
     certificate_boxes : its box budget
+    certificate_cell_seconds, certificate_heading_cells : its initial grid (cells of that
+        many seconds times that many heading-error cells)
     tube_boxes, tube_seconds : budget per bound of the candidate-tube theorem
         (:func:`~auv_lmpc.rate_tube.tube_certificate`; ``tube_boxes = 0``: not computed)
     tube : ``candidate_tube`` (N) of the closed loops run with the tube; ``None``: the
@@ -95,6 +100,8 @@ class CertifySettings:
     certificate_seconds: float = 120.0
     certificate_tol: float = 0.02
     certificate_boxes: int = 60_000
+    certificate_cell_seconds: float = CERTIFICATE_CELL_SECONDS
+    certificate_heading_cells: int = CERTIFICATE_HEADING_CELLS
     tube_boxes: int = 20_000
     tube_seconds: float = 20.0
     tube: float | None = None
@@ -133,7 +140,7 @@ def _t5s_at(scenario: Any, config: Any, rho: float, delta: float, settings: Cert
     effort = {k: min(v, getattr(settings, k)) for k, v in DELTA_SEARCH_EFFORT.items()}
     return one_step_bound(
         sc.vehicle_params,
-        BacksteppingLaw(sc.vehicle_params, config.gains),
+        BacksteppingLaw(sc.vehicle_params, config.vehicle_gains(sc.vehicle_params)),
         sc.build_reference(),
         ctrl.next_lyapunov,
         rho=rho,
@@ -245,8 +252,8 @@ def certify_scenario(
         rng=np.random.default_rng(settings.seed),
     )
     rho = level.rho
-    gamma = decay_rate(params, config.gains)
-    m_min = float(min(params.M_diag))
+    gamma = decay_rate(params, law.gains)
+    force = tolerated_force(params, gamma, rho)
     L = vdot_time_lipschitz(
         params,
         law,
@@ -302,7 +309,7 @@ def certify_scenario(
             rho_top=certified.rho_cert,
             delta=delta,
             rate_max=float(config.thrust_rate_max),
-            gamma=decay_rate(params, config.gains),
+            gamma=decay_rate(params, law.gains),
             t_end=scenario.duration,
             settings=TubeSettings(
                 screen_boxes=min(1500, settings.tube_boxes),
@@ -349,7 +356,8 @@ def certify_scenario(
         "solver": config.solver,
         "sampling_period_s": delta,
         "rk4_substeps": config.resolved_rk4_substeps(params),
-        "gains": config.gains.model_dump(),
+        "auxiliary_gains": config.auxiliary_gains_name,
+        "gains": law.gains.model_dump(),
         "level": {
             "rho": rho,
             **certificate_summary(certified, note, level),
@@ -361,11 +369,10 @@ def certify_scenario(
         "continuous_time": {
             "gamma_per_s": gamma,
             "time_constant_s": 1.0 / gamma,
-            "tolerated_constant_force_N": gamma * float(np.sqrt(2.0 * rho * m_min)),
+            "tolerated_constant_force_N": force,
             "disturbance_force_max_N": None if disturbance is None else disturbance[0],
             "disturbance_force_max_inside_level_N": None if disturbance is None else disturbance[1],
-            "robustness_remark_applies": disturbance is not None
-            and disturbance[1] <= gamma * float(np.sqrt(2.0 * rho * m_min)),
+            "robustness_remark_applies": disturbance is not None and disturbance[1] <= force,
         },
         "instantaneous_theorem_T5": {
             "L_sampled_W_per_s": L,

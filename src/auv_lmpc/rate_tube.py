@@ -47,7 +47,7 @@ import numpy as np
 from auv_lmpc.box_search import N_X, BoxBound, Enclosure, bound_over_level, points
 from auv_lmpc.certified_region import parametrised_tau_h
 from auv_lmpc.interval import enclose
-from auv_lmpc.level_sets import BacksteppingLevelSets
+from auv_lmpc.level_sets import BacksteppingLevelSets, sigma_reach
 from auv_lmpc.roa_certificate import replace_fabs
 from auv_lmpc.vehicle import coriolis, damping
 
@@ -161,9 +161,18 @@ def _level_boxes(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``t_cells`` boxes covering ``[0, t_end] x`` the bounding box of ``E_rho`` over
     :data:`N_X` coordinates, and the scales of ``V = 1/2 sum scale_j x_j^2`` on ``(e3, w)``."""
-    k = np.concatenate([np.asarray(sets.law.gains.Kp[:2]), np.asarray(sets.params.M_diag)])
-    scale = np.concatenate([[float(sets.law.gains.Kp[2])], k])
+    params = sets.params
+    kp = np.asarray(sets.law.gains.Kp, dtype=float)
+    if params.is_diagonal:
+        m = np.asarray(params.M_diag, dtype=float)
+    else:  # a coupled M: 1/2 lambda_min(M) |sigma|^2 <= 1/2 sigma^T M sigma, so the diagonal
+        # form bounds V from below and its level set contains E_rho (boxes are dropped only
+        # outside it; a point it calls inside can only refute, never prove)
+        m = np.full(3, float(np.linalg.eigvalsh(np.asarray(params.M, dtype=float)).min()))
+    scale = np.concatenate([[kp[2]], kp[:2], m])
     half = np.sqrt(2.0 * rho / scale)
+    if not params.is_diagonal:
+        half[3:] = np.minimum(half[3:], sigma_reach(params, rho))  # the ellipsoid's own box
     half[0] = min(half[0], np.pi)
     edges = np.linspace(0.0, t_end, t_cells + 1)
     lo = np.repeat(np.concatenate([[0.0], -half])[:, None], t_cells, axis=1)
