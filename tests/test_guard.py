@@ -290,7 +290,11 @@ def test_deadline_clock_decides_whether_waiting_counts(clock: str) -> None:
     assert isinstance(ctrl, RealTimeLMPC) and ctrl.deadline_clock == clock
     state = sc.initial_state.state
     ctrl.reset(0.0, state, np.zeros(4))
-    assert ctrl.step(0.0, state).status is StepStatus.OPTIMAL  # cold start, full SQP
+    first = ctrl.step(0.0, state)  # cold start, full SQP
+    # On the CPU clock the cold start fits its budget; on the wall clock a loaded machine
+    # may pre-empt it past 0.1 s, which is exactly what that clock is meant to count.
+    allowed = {StepStatus.OPTIMAL} | ({StepStatus.FALLBACK_DEADLINE} if clock == "wall" else set())
+    assert first.status in allowed
     real, waited = ctrl.qp, []
 
     def slow_qp(*args: Any, **kwargs: Any) -> Any:
