@@ -109,6 +109,18 @@ class BacksteppingLaw:
         # as the same expressions on NumPy scalars (one call, one conversion each way).
         self._packed = ca.Function("backstepping_packed", [z], [ca.vertcat(*terms)]).expand()
         self._packed_call = BufferedFunction(self._packed)
+        # The offset-free law (module docstring) in the same graph: tau_h - w(x, d) and the
+        # offset + sigma^T w, w = disturbance_force(x, d); one CasADi function, so the
+        # generated C (rti-c) computes the same bits.
+        d = ca.SX.sym("d", 5)
+        w = disturbance_force(params, z[0:6], d[0:2], d[2:5])
+        tau, V, sigma, offset, e, s = terms
+        self._packed_disturbed = ca.Function(
+            "backstepping_packed_disturbed",
+            [z, d],
+            [ca.vertcat(tau - w, V, sigma, offset + ca.dot(sigma, w), e, s)],
+        ).expand()
+        self._packed_disturbed_call = BufferedFunction(self._packed_disturbed)
 
     def evaluate(
         self,
@@ -121,17 +133,16 @@ class BacksteppingLaw:
         ``disturbance`` ``[V_x, V_y, b_u, b_v, b_r]`` on the disturbance-aware model
         (``tau_h - w`` and ``V_dot`` offset ``+ sigma^T w``, module docstring)."""
         state = np.asarray(state, dtype=float)
-        z = self._packed_call.inputs[0]
+        call = self._packed_call if disturbance is None else self._packed_disturbed_call
+        z = call.inputs[0]
         z[0:6] = state
         z[6:9] = ref.eta_d[i]
         z[9:12] = ref.eta_d_dot[i]
         z[12:15] = ref.eta_d_ddot[i]
-        out = self._packed_call.evaluate()[0]
-        tau, sigma, offset = out[0:3], out[4:7], float(out[7])
         if disturbance is not None:
-            w = disturbance_force(self.params, state, disturbance[0:2], disturbance[2:5])
-            tau = tau - w
-            offset += float(sigma @ w)
+            call.inputs[1][:] = disturbance
+        out = call.evaluate()[0]
+        tau, sigma, offset = out[0:3], out[4:7], float(out[7])
         return BacksteppingOutput(
             tau=tau,
             V=float(out[3]),
