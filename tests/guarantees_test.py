@@ -3,11 +3,19 @@ classification of the closed loop's V rises."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from auv_lmpc.certify import CertifySettings, certify_scenario, delta_window
+from auv_lmpc.certify import (
+    CertifySettings,
+    _t5s_at,
+    certify_scenario,
+    delta_window,
+    statements_level,
+)
 from auv_lmpc.cli import app
 from auv_lmpc.guarantees import (
     count_rises,
@@ -30,7 +38,8 @@ SMALL = CertifySettings(
     n_directions=20,
     modes=("rti",),
     seed=1,
-    certificate_seconds=2.0,
+    certificate_seconds=120.0,
+    certificate_boxes=150,  # a box budget (reproducible) that proves a level on 1 s
 )
 
 
@@ -50,8 +59,21 @@ def test_certificate_gains_make_the_sampled_statement_non_vacuous() -> None:
     """With the certificate gains the level set is invariant and the rises of V above the
     no-rise level are absent at steps with tau_h attained (both forms); with the MPC4AMVs
     gains the hypothesis fails (no invariance at delta = 0.2 s)."""
-    certified = certify_scenario(variant("case1-sampled", duration=4.0), SMALL)
+    scenario = variant("case1-sampled", duration=1.0)
+    certified = certify_scenario(scenario, SMALL)
     t5s = certified["sampled_theorem_T5s"]
+    # every statement is made on the certified level, which lies below every verified
+    # point with tau_h unattainable and below the sampled estimate's search
+    lv = certified["level"]
+    assert lv["rho_statements_source"] == "certified" == t5s["level_source"]
+    rho_cert = lv["rho_certified"]
+    assert 0.0 < rho_cert == lv["rho_statements"] == t5s["rho"]
+    assert rho_cert <= lv["certificate"]["rho_upper_counterexample"]
+    assert rho_cert <= lv["rho_unattainable_found"]
+    ct = certified["continuous_time"]
+    assert ct["tolerated_constant_force_N"] == pytest.approx(
+        ct["gamma_per_s"] * np.sqrt(2.0 * rho_cert * min(scenario.vehicle_params.M_diag))
+    )
     assert t5s["invariant"] is True
     assert 0.0 < t5s["V_no_rise"] < t5s["rho"]
     assert 0.0 < t5s["decay_per_sample"] < 1.0
@@ -65,6 +87,11 @@ def test_certificate_gains_make_the_sampled_statement_non_vacuous() -> None:
     assert certified["instantaneous_theorem_T5"]["holds_at_delta"] is False
     for loop in certified["closed_loop"].values():
         assert loop["rises"]["rises_above_bound_attained"] == 0
+    # a hypothesis broken on purpose: held for 0.6 s instead of 0.2 s, the auxiliary law's
+    # one step no longer keeps the same certified level invariant
+    config = scenario.controller
+    assert _t5s_at(scenario, config, rho_cert, 0.2, SMALL).invariant is True
+    assert _t5s_at(scenario, config, rho_cert, 0.6, SMALL).invariant is False
     sc = variant("case1")
     ctrl = sc.build_controller()
     bound = small_t5s_bound(sc, 0.7, n_times=6, n_points=60, n_predictor=4, n_sphere_times=3)
@@ -72,6 +99,19 @@ def test_certificate_gains_make_the_sampled_statement_non_vacuous() -> None:
     assert decay_rate(ctrl.params, ctrl.law.gains) == pytest.approx(0.062, abs=1e-3)
     # The certificate gains: the slowest channel is then Lambda = 1 (surge and yaw ~2.9).
     assert certified["continuous_time"]["gamma_per_s"] == pytest.approx(1.0)  # type: ignore[attr-defined]
+
+
+def test_statements_fall_back_to_the_estimate_only_when_nothing_is_certified() -> None:
+    from auv_lmpc.roa_certificate import CertifiedLevel
+
+    level = CertifiedLevel(
+        rho_cert=2.0, rho_upper=3.0, status="budget", n_boxes=1, n_leaves=1, seconds=0, tol=0.02
+    )
+    assert statements_level(5.0, level, None)[:2] == (2.0, "certified")
+    none = replace(level, rho_cert=0.0)
+    for certified, note in ((None, "not computed (budget 0 s)"), (none, None)):
+        rho, source, text = statements_level(5.0, certified, note)
+        assert (rho, source) == (5.0, "estimate") and "not a proof" in text
 
 
 def test_count_rises_classifies_by_level_and_attainment() -> None:

@@ -5,8 +5,10 @@ For a dynamic-LMPC scenario it reports
 
 * the level on which ``tau_h`` is attainable twice: **certified** (a proof for all of
   ``{V <= rho_cert}`` and every time, :mod:`auv_lmpc.certified_region`) and the sampled
-  **estimate** ``rho`` (:mod:`auv_lmpc.level_sets`, never called certified; the
-  statements below use it, as before, and say so);
+  **estimate** ``rho`` (:mod:`auv_lmpc.level_sets`, never called certified). Every
+  statement below is made on the certified level (``level.rho_statements``, source
+  ``"certified"``); only where no certificate is available (a coupled vehicle, a spline
+  reference, a zero budget) on the estimate, and the report then says ``"estimate"``;
 * the rate part of [A3] on the certified set (:mod:`auv_lmpc.rate_bound`): a proven bound
   ``D`` on ``|d tau_h / dt|`` and the per-sample change it allows against the rate limit,
   and per closed loop the steps where condition (R) held and ``tau_h`` was attained;
@@ -15,7 +17,8 @@ For a dynamic-LMPC scenario it reports
   ``gamma sqrt(2 rho min M_ii)`` (§9), against the largest force by which the scenario's
   plant departs from the model along its run (:func:`auv_lmpc.guarantees.disturbance_force`);
 * the instantaneous sampled-data theorem [T5]: a sampled ``L`` and the largest
-  ``delta = 2 gamma rho / L`` for which its hypothesis ``beta / gamma <= rho`` can hold;
+  ``delta = 2 gamma rho / L`` for which its hypothesis ``beta / gamma <= rho`` can hold, and
+  the same with a proven ``L`` (:mod:`auv_lmpc.vdot_bound`): a largest ``delta`` that is a proof;
 * the sampled-data theorem [T5s] at the scenario's own ``delta``
   (:func:`auv_lmpc.guarantees.one_step_bound`): predictor error, zero-order-hold floor,
   no-rise level, ultimate bound, invariance, decay per sample (estimated hypotheses), and
@@ -51,6 +54,8 @@ from auv_lmpc.level_sets import ROAError, dynamic_lmpc_config, scenario_level_se
 from auv_lmpc.one_step import OneStepMap, linearised_bound
 from auv_lmpc.rate_bound import count_rate_condition, rate_bound
 from auv_lmpc.roa import certificate_summary, check_certificate_budget, estimate_and_certify
+from auv_lmpc.roa_certificate import CertifiedLevel
+from auv_lmpc.vdot_bound import t5_largest_delta, vdot_lipschitz_bound
 
 
 @dataclass(frozen=True)
@@ -202,11 +207,40 @@ def delta_window(
     }
 
 
+def statements_level(
+    rho_estimate: float, certified: CertifiedLevel | None, note: str | None
+) -> tuple[float, str, str]:
+    """The level every statement of ``certify`` is made on: ``(rho, source, note)``.
+
+    The certified level when the certificate proved one (``source = "certified"``), else
+    the sampled estimate (``"estimate"``, and the note says why and that it is no proof).
+
+    Examples
+    --------
+    >>> statements_level(31.9, None, "not computed (budget 0 s)")[:2]
+    (31.9, 'estimate')
+    """
+    if certified is not None and certified.rho_cert > 0.0:
+        return (
+            float(certified.rho_cert),
+            "certified",
+            "the certified level: tau_h attainable on all of {V <= rho} at every time"
+            " of the run (a proof; docs/theory.md section 7.4)",
+        )
+    why = note or "the certificate proved no level within its budget"
+    return (
+        float(rho_estimate),
+        "estimate",
+        f"no certified level ({why}): the statements use the sampled estimate, not a proof",
+    )
+
+
 def certify_scenario(
     scenario: Any, settings: CertifySettings | None = None, *, delta_search: bool = False
 ) -> dict[str, Any]:
     """The content of ``certify.json`` for a dynamic-LMPC ``scenario`` (with
-    ``delta_search``, also :func:`delta_window` on the estimated level).
+    ``delta_search``, also :func:`delta_window`), every statement on the certified level
+    (the estimate only without a certificate, and labelled so).
 
     Raises
     ------
@@ -228,7 +262,9 @@ def certify_scenario(
         n_starts=6,
         rng=np.random.default_rng(settings.seed),
     )
-    rho = level.rho
+    rho_estimate = level.rho
+    rho, source, level_note = statements_level(rho_estimate, certified, note)
+    proven = source == "certified"
     gamma = decay_rate(params, config.gains)
     m_min = float(min(params.M_diag))
     L = vdot_time_lipschitz(
@@ -241,6 +277,8 @@ def certify_scenario(
         n_samples=settings.n_lipschitz,
         seed=settings.seed,
     )
+    L_proven = vdot_lipschitz_bound(sets, rho=rho, t_end=scenario.duration)
+    delta_proven = t5_largest_delta(gamma, rho, L_proven, params)
     ctrl = scenario.build_controller(reference)
     predictor = getattr(ctrl, "next_lyapunov", None)
     if not isinstance(predictor, SampledContraction):  # pragma: no cover - LMPC always has it
@@ -275,7 +313,7 @@ def certify_scenario(
     # the rate part of [A3] on the certified set (docs/theory.md section 7.5)
     rate = None
     step_limit = np.asarray(config.limits(params).step, dtype=float)
-    if certified is not None and certified.rho_cert > 0.0:
+    if proven and certified is not None:
         rate = rate_bound(
             sets, rho=certified.rho_cert, t_end=scenario.duration, sampling_period=delta
         )
@@ -317,7 +355,10 @@ def certify_scenario(
         "rk4_substeps": config.resolved_rk4_substeps(params),
         "gains": config.gains.model_dump(),
         "level": {
-            "rho": rho,
+            "rho": rho_estimate,
+            "rho_statements": rho,
+            "rho_statements_source": source,
+            "rho_statements_note": level_note,
             **certificate_summary(certified, note, level),
             "rho_unattainable_found": min(level.rho_sampling, level.rho_optimised),
             "worst_unattainable_point": level.worst,
@@ -328,6 +369,9 @@ def certify_scenario(
             "gamma_per_s": gamma,
             "time_constant_s": 1.0 / gamma,
             "tolerated_constant_force_N": gamma * float(np.sqrt(2.0 * rho * m_min)),
+            "tolerated_constant_force_level_source": source,
+            "tolerated_constant_force_on_estimate_N": gamma
+            * float(np.sqrt(2.0 * rho_estimate * m_min)),
             "disturbance_force_max_N": None if disturbance is None else disturbance[0],
             "disturbance_force_max_inside_level_N": None if disturbance is None else disturbance[1],
             "robustness_remark_applies": disturbance is not None
@@ -338,8 +382,16 @@ def certify_scenario(
             "largest_delta_s": 2.0 * gamma * rho / L if L > 0 else None,
             "holds_at_delta": bool(L > 0 and delta <= 2.0 * gamma * rho / L),
             "note": "L is a sampled lower estimate, so the true largest delta is smaller",
+            "L_proven_W_per_s": L_proven,
+            "largest_delta_proven_s": delta_proven,
+            "holds_at_delta_proven": bool(delta <= delta_proven),
+            "proven_method": "L: interval bound of d/dt V_dot along the flow over [0, t_end]"
+            " x the bounding box of {V <= rho} x the thrust box (a proof, conservative);"
+            " delta: 2 (gamma rho - kappa^2 / (4 gamma) - eps_0) / L"
+            + ("" if proven else "; on the sampled estimate, so not a proof"),
+            "level_source": source,
         },
-        "sampled_theorem_T5s": bound.as_dict(),
+        "sampled_theorem_T5s": {**bound.as_dict(), "level_source": source},
         "rate_part_A3": None if rate is None else rate.as_dict(step_limit),
         "linearised_bound_H2": asdict(expansion),
         "closed_loop": loops,
@@ -358,4 +410,10 @@ def certify_scenario(
     return report
 
 
-__all__ = ["DELTA_SEARCH_EFFORT", "CertifySettings", "certify_scenario", "delta_window"]
+__all__ = [
+    "DELTA_SEARCH_EFFORT",
+    "CertifySettings",
+    "certify_scenario",
+    "delta_window",
+    "statements_level",
+]

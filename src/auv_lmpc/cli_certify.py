@@ -49,8 +49,9 @@ def certify(
     ] = False,
     overwrite: OverwriteOption = False,
 ) -> None:
-    """Check the stability statements' hypotheses at the scenario's sampling period
-    (estimates, never called proofs); write certify.json (docs/theory.md §7 quotes it)."""
+    """Check the stability statements' hypotheses at the scenario's sampling period, on the
+    certified level (what is estimated is labelled so); write certify.json (docs/theory.md
+    §7 quotes it)."""
     sc = load_or_exit(scenario)
     out_dir = output_folder(out, f"{sc.name}-certify", overwrite=overwrite)
     with user_errors(scenario):
@@ -80,6 +81,10 @@ def certify(
         ),
         ("rho (tau_h attainable; sampled estimate)", _fmt(lv["rho"])),
         (
+            "level of the statements below",
+            f"{_fmt(lv['rho_statements'])} ({lv['rho_statements_source']})",
+        ),
+        (
             "rate: candidate change per sample bound / rate limit",
             "—"
             if report["rate_part_A3"] is None
@@ -90,16 +95,23 @@ def certify(
             "gamma, time constant",
             f"{_fmt(ct['gamma_per_s'], ' 1/s')}, {_fmt(ct['time_constant_s'], ' s')}",
         ),
-        ("tolerated constant force", _fmt(ct["tolerated_constant_force_N"], " N")),
+        (
+            "tolerated constant force (on that level)",
+            _fmt(ct["tolerated_constant_force_N"], " N"),
+        ),
         (
             "plant's force off the model: max on the run, inside rho",
             f"{_fmt(ct['disturbance_force_max_N'], ' N')},"
             f" {_fmt(ct['disturbance_force_max_inside_level_N'], ' N')}",
         ),
         ("§9 robustness remark applies", str(ct["robustness_remark_applies"])),
-        ("[T5] largest delta", _fmt(t5["largest_delta_s"], " s")),
+        ("[T5] largest delta (L sampled)", _fmt(t5["largest_delta_s"], " s")),
+        (
+            f"[T5] largest delta (L proven, on the {t5['level_source']} level)",
+            _fmt(t5["largest_delta_proven_s"], " s"),
+        ),
         ("[T5s] predictor error eps_F (W; estimate)", _fmt(t5s["eps_predictor"])),
-        ("[T5s] {V <= rho} invariant (estimate)", str(t5s["invariant"])),
+        ("[T5s] {V <= rho} invariant ([H1], [H2] estimated)", str(t5s["invariant"])),
     ]
     if t5s["invariant"]:
         rows += [

@@ -74,9 +74,9 @@ class SampledDataBound:
     n_samples_h2, n_samples_h1 : number of sampled points (H2: random and optimised)
     V_no_rise_random : the no-rise level from the random points alone (for comparison:
         random points miss the worst direction, so it is smaller)
-    level_largest_certified : the largest level ``rho' <= rho`` at which
+    level_largest_invariant : the largest level ``rho' <= rho`` at which
         ``g(sqrt(rho')) + eps <= sqrt(rho')`` holds on the estimated envelope (``{V <= rho'}``
-        invariant; 0 if none)
+        invariant on the estimate; 0 if none)
     method : how the hypotheses were established
     """
 
@@ -93,7 +93,7 @@ class SampledDataBound:
     n_samples_h2: int
     n_samples_h1: int
     V_no_rise_random: float
-    level_largest_certified: float
+    level_largest_invariant: float
     method: str = (
         "estimate: H2 from random points of {V <= rho} and the worst point of each level"
         " sphere found by maximising the one-step map (trust-region steps on its"
@@ -286,7 +286,7 @@ def one_step_bound(
         n_samples_h2=len(W0),
         n_samples_h1=len(points),
         V_no_rise_random=env_random["W_no_rise"] ** 2 if n_random else float("nan"),
-        level_largest_certified=env["W_invariant"] ** 2,
+        level_largest_invariant=env["W_invariant"] ** 2,
     )
 
 
