@@ -85,8 +85,14 @@ def test_certificate_gains_make_the_sampled_statement_non_vacuous() -> None:
     assert lb["curvature"] > lb["curvature_needed"] and lb["W_invariant"] == 0.0
     assert "sampled" in lb["method"]
     assert certified["instantaneous_theorem_T5"]["holds_at_delta"] is False
-    for loop in certified["closed_loop"].values():
+    for name, loop in certified["closed_loop"].items():
         assert loop["rises"]["rises_above_bound_attained"] == 0
+        if name.endswith("/sampled"):  # [H1] covers what the closed loop realised (nan:
+            # no step inside the level on this short run)
+            assert not loop["rises"]["max_predictor_error"] > t5s["eps_predictor"]
+    assert t5s["eps_predictor"] >= t5s["eps_predictor_sampled"]
+    raised = bool(certified["H1_estimate_exceeded_on"])  # the nominal plant: raised if exceeded
+    assert t5s["eps_predictor_raised_to_closed_loop"] == raised
     # a hypothesis broken on purpose: held for 0.6 s instead of 0.2 s, the auxiliary law's
     # one step no longer keeps the same certified level invariant
     config = scenario.controller

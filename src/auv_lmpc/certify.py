@@ -283,22 +283,28 @@ def certify_scenario(
     predictor = getattr(ctrl, "next_lyapunov", None)
     if not isinstance(predictor, SampledContraction):  # pragma: no cover - LMPC always has it
         raise ROAError("controller.kind: the scenario's controller has no predictor")
-    bound = one_step_bound(
-        params,
-        law,
-        reference,
-        predictor,
-        rho=rho,
-        delta=delta,
-        thrust_max=T_max,
-        t_end=scenario.duration,
-        n_times=settings.n_times,
-        n_points=settings.n_points,
-        n_predictor=settings.n_predictor,
-        n_sphere_times=settings.n_sphere_times,
-        n_radii=settings.n_radii,
-        seed=settings.seed,
-    )
+
+    def t5s_bound(eps_min: float = 0.0) -> Any:
+        return one_step_bound(
+            params,
+            law,
+            reference,
+            predictor,
+            rho=rho,
+            delta=delta,
+            thrust_max=T_max,
+            t_end=scenario.duration,
+            n_times=settings.n_times,
+            n_points=settings.n_points,
+            n_predictor=settings.n_predictor,
+            n_sphere_times=settings.n_sphere_times,
+            n_radii=settings.n_radii,
+            seed=settings.seed,
+            eps_predictor_min=eps_min,
+        )
+
+    bound = t5s_bound()
+    eps_sampled = float(bound.eps_predictor)
     zmap = OneStepMap(params, law, predictor.F, T_max)
     expansion = linearised_bound(
         zmap,
@@ -339,10 +345,29 @@ def certify_scenario(
                 if r.saturated is None
                 else int(np.nansum(r.saturated)),
                 "rises": count_rises(r, rho, bound.V_no_rise).as_dict(),
+                "_result": r,
                 "rate_condition": None
                 if rate is None or certified is None
                 else count_rate_condition(r, sets, rate.D, certified.rho_cert, step_limit),
             }
+    # [H1] covers the thrusts the sampled row admits: a sampled-form run whose realised
+    # predictor error exceeds the estimate refutes it. On the nominal plant ([A2]: the
+    # plant's force off the model is 0 along the run) that error is integration error and
+    # attained, so the [T5s] check is redone with eps_F raised to it and the rises are
+    # classified again; on another plant it includes model mismatch, which [H1] excludes.
+    exceeded = [
+        name
+        for name, loop in loops.items()
+        if name.endswith("/sampled") and loop["rises"]["max_predictor_error"] > eps_sampled
+    ]
+    raised = bool(exceeded) and disturbance is not None and disturbance[0] == 0.0
+    if raised:
+        realised = max(loops[name]["rises"]["max_predictor_error"] for name in exceeded)
+        bound = t5s_bound(realised)
+    for loop in loops.values():
+        result = loop.pop("_result")
+        if raised:
+            loop["rises"] = count_rises(result, rho, bound.V_no_rise).as_dict()
     cost = {
         mode: loops[f"{mode}/sampled"]["mean_solve_time_ms"]
         / loops[f"{mode}/instantaneous"]["mean_solve_time_ms"]
@@ -391,19 +416,17 @@ def certify_scenario(
             + ("" if proven else "; on the sampled estimate, so not a proof"),
             "level_source": source,
         },
-        "sampled_theorem_T5s": {**bound.as_dict(), "level_source": source},
+        "sampled_theorem_T5s": {
+            **bound.as_dict(),
+            "level_source": source,
+            "eps_predictor_sampled": eps_sampled,
+            "eps_predictor_raised_to_closed_loop": raised,
+        },
         "rate_part_A3": None if rate is None else rate.as_dict(step_limit),
         "linearised_bound_H2": asdict(expansion),
         "closed_loop": loops,
         "solve_time_ratio_sampled_over_instantaneous": cost,
-        # [H1] covers the thrusts the sampled row admits: its estimate is refuted by a
-        # sampled-form run whose realised predictor error exceeds it
-        "H1_estimate_exceeded_on": [
-            name
-            for name, loop in loops.items()
-            if name.endswith("/sampled")
-            and loop["rises"]["max_predictor_error"] > bound.eps_predictor
-        ],
+        "H1_estimate_exceeded_on": exceeded,
     }
     if delta_search:
         report["delta_search_T5s"] = delta_window(scenario, rho, settings)

@@ -170,6 +170,7 @@ def one_step_bound(
     n_sphere_times: int = 48,
     n_radii: int = 24,
     seed: int = 0,
+    eps_predictor_min: float = 0.0,
 ) -> SampledDataBound:
     """Estimate H1 and H2 on ``{V <= rho}`` and the ultimate bound (see the module docstring).
 
@@ -195,6 +196,9 @@ def one_step_bound(
         the worst point of the sphere is searched (:mod:`auv_lmpc.one_step`).
     seed
         Random seed.
+    eps_predictor_min
+        A predictor error already observed elsewhere (a closed loop's realised error, an
+        attained value too): ``eps_F`` is at least this.
     """
     rng = np.random.default_rng(seed)
     sets = BacksteppingLevelSets(params, law, reference, thrust_max)
@@ -267,6 +271,7 @@ def one_step_bound(
     # The answer check accepts V_pred <= V_aux + tol: W_pred <= W_aux + sqrt(tol).
     tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * (max(row_scales) if row_scales else 0.0)
     eps_c = float(np.sqrt(tol))
+    eps_F = max(eps_F, float(eps_predictor_min))
     eps = eps_F + eps_c
     env = envelope_bound(np.asarray(W0), np.asarray(W1), eps, float(np.sqrt(rho)))
     env_random = envelope_bound(
