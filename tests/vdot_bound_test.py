@@ -21,7 +21,7 @@ def sets() -> BacksteppingLevelSets:
 def test_rate_is_the_derivative_of_the_laws_v_dot_along_the_flow(
     sets: BacksteppingLevelSets,
 ) -> None:
-    fun = vdot_rate_function(sets)
+    fun, abs_args = vdot_rate_function(sets)
     rng = np.random.default_rng(3)
     h = 1e-6
     for _ in range(5):
@@ -37,9 +37,8 @@ def test_rate_is_the_derivative_of_the_laws_v_dot_along_the_flow(
             - sets.law.evaluate(x - h * x_dot, back, 0).V_dot(tau)
         ) / (2.0 * h)
         args = [t, e3, *w, *T]
-        n_q = fun.n_in() - len(args)
-        ells = [float(v) for v in fun(*args, *np.zeros(n_q))[1:]]
-        rate = float(fun(*args, *np.sign(ells))[0])
+        ells = [float(v) for v in abs_args(*args)]
+        rate = float(fun(*args, *np.sign(ells)))
         assert rate == pytest.approx(fd, rel=1e-5, abs=1e-3)
 
 

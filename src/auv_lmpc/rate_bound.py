@@ -33,6 +33,7 @@ True
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,12 +90,25 @@ class RateBound:
 def tau_rate_function(sets: BacksteppingLevelSets) -> ca.Function:
     """``d tau_h / dt`` along the flow as an SX function of the scalars
     ``(t, e_3, w_1..w_5, T_1..T_n, q_1..q_K)``, ``q_k`` standing for ``sign(l_k)``."""
+    return rate_along_flow(sets, lambda T, tau, R, nu, e, w: tau, "tau_h_rate")[0]
+
+
+def rate_along_flow(
+    sets: BacksteppingLevelSets,
+    expression: Callable[[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX], ca.SX],
+    name: str,
+) -> tuple[ca.Function, ca.Function]:
+    """The time derivative along the flow, under a constant thrust ``T``, of
+    ``expression(T, tau_h, R, nu, e, w)`` (an SX expression of the parametrisation of
+    :func:`auv_lmpc.certified_region.parametrised_tau_h`, ``|.|`` allowed): an SX function of
+    ``(t, e_3, w_1..w_5, T_1..T_n, q_1..q_K)`` with ``q_k`` standing for ``sign(l_k)`` of the
+    ``k``-th ``|l_k|``, and the function ``(t, e_3, w_1..w_5, T_1..T_n) -> (l_1..l_K)``."""
     params, gains = sets.params, sets.law.gains
     t, e3, w, tau, R, nu, e = parametrised_tau_h(sets)
-    raw = ca.Function("tau_h", [t, e3, w], [tau])
-    (tau_p,), p, ells = replace_fabs(raw, [t, e3, w])
     n_T = params.B.shape[1]
     T = ca.SX.sym("T", n_T)
+    raw = ca.Function("expression", [t, e3, w, T], [expression(T, tau, R, nu, e, w)])
+    (expr_p,), p, ells = replace_fabs(raw, [t, e3, w, T])
     q = ca.SX.sym("q", len(p))
     Lam = ca.DM(np.diag(gains.Lambda))
     e_dot = R @ w[2:5] - Lam @ e
@@ -110,13 +124,39 @@ def tau_rate_function(sets: BacksteppingLevelSets) -> ca.Function:
         return d
 
     sigma_dot = nu_dot - total(nu_r, None)
-    rate = total(tau_p, sigma_dot)
+    rate = total(expr_p, sigma_dot)
     for pk, lk, qk in zip(p, ells, [q[i] for i in range(len(p))], strict=True):
-        rate = rate + ca.jacobian(tau_p, pk) * qk * total(lk, sigma_dot)
+        rate = rate + ca.jacobian(expr_p, pk) * qk * total(lk, sigma_dot)
     rate = ca.substitute(rate, ca.vertcat(*p), ca.vertcat(*[ca.fabs(lk) for lk in ells]))
     inputs = [t, e3] + [w[i] for i in range(5)] + [T[i] for i in range(n_T)]
-    inputs += [q[i] for i in range(len(p))]
-    return ca.Function("tau_h_rate", inputs, [rate[i] for i in range(3)])
+    rate_fun = ca.Function(
+        name, inputs + [q[i] for i in range(len(p))], [rate[i] for i in range(rate.numel())]
+    )
+    return rate_fun, ca.Function(f"{name}_abs_args", inputs, list(ells))
+
+
+def level_cells(
+    sets: BacksteppingLevelSets, *, rho: float, t_end: float, t_cell: float, n_e3: int, n_q: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes covering ``[0, t_end] x E_rho x [-T_max, T_max]^n x [-1, 1]^n_q`` for the
+    functions of :func:`rate_along_flow`: cells of ``t_cell`` seconds times ``n_e3``
+    heading-error cells, the rest of ``E_rho`` by its bounding box. Returns ``(lo, hi)``,
+    one row per input, one column per box."""
+    k = np.concatenate([np.asarray(sets.law.gains.Kp[:2]), np.asarray(sets.params.M_diag)])
+    k3 = float(sets.law.gains.Kp[2])
+    e3_max = min(np.pi, float(np.sqrt(2.0 * rho / k3)))
+    w_max = np.sqrt(2.0 * rho / k)
+    n_t = max(1, int(np.ceil(t_end / t_cell)))
+    te = np.linspace(0.0, t_end, n_t + 1)
+    ee = np.linspace(-e3_max, e3_max, n_e3 + 1)
+    T0, E0 = np.meshgrid(np.arange(n_t), np.arange(n_e3), indexing="ij")
+    n = T0.size
+    n_T = sets.params.B.shape[1]
+    lo_rows = [te[T0.ravel()], ee[E0.ravel()]] + [np.full(n, -v) for v in w_max]
+    hi_rows = [te[T0.ravel() + 1], ee[E0.ravel() + 1]] + [np.full(n, v) for v in w_max]
+    lo_rows += [np.full(n, -sets.thrust_max)] * n_T + [np.full(n, -1.0)] * n_q
+    hi_rows += [np.full(n, sets.thrust_max)] * n_T + [np.full(n, 1.0)] * n_q
+    return np.vstack(lo_rows), np.vstack(hi_rows)
 
 
 def rate_bound(
@@ -134,20 +174,12 @@ def rate_bound(
     fun = tau_rate_function(sets)
     k = np.concatenate([np.asarray(sets.law.gains.Kp[:2]), np.asarray(sets.params.M_diag)])
     k3 = float(sets.law.gains.Kp[2])
-    e3_max = min(np.pi, float(np.sqrt(2.0 * rho / k3)))
-    w_max = np.sqrt(2.0 * rho / k)
-    n_t = max(1, int(np.ceil(t_end / t_cell)))
-    te = np.linspace(0.0, t_end, n_t + 1)
-    ee = np.linspace(-e3_max, e3_max, n_e3 + 1)
-    T0, E0 = np.meshgrid(np.arange(n_t), np.arange(n_e3), indexing="ij")
-    n = T0.size
     n_T = sets.params.B.shape[1]
-    K = fun.n_in() - 7 - n_T
-    lo_rows = [te[T0.ravel()], ee[E0.ravel()]] + [np.full(n, -v) for v in w_max]
-    hi_rows = [te[T0.ravel() + 1], ee[E0.ravel() + 1]] + [np.full(n, v) for v in w_max]
-    lo_rows += [np.full(n, -sets.thrust_max)] * n_T + [np.full(n, -1.0)] * K
-    hi_rows += [np.full(n, sets.thrust_max)] * n_T + [np.full(n, 1.0)] * K
-    lo, hi = enclose(fun, np.vstack(lo_rows), np.vstack(hi_rows))
+    cells = level_cells(
+        sets, rho=rho, t_end=t_end, t_cell=t_cell, n_e3=n_e3, n_q=fun.n_in() - 7 - n_T
+    )
+    n = cells[0].shape[1]
+    lo, hi = enclose(fun, *cells)
     D = np.maximum(np.abs(lo), np.abs(hi)).max(axis=1)
     D = D * (1.0 + EPS_REL) + EPS_ABS
     per_sample = np.abs(sets.params.B_pinv) @ D * sampling_period
@@ -212,4 +244,11 @@ def count_rate_condition(
     return counts
 
 
-__all__ = ["RateBound", "count_rate_condition", "rate_bound", "tau_rate_function"]
+__all__ = [
+    "RateBound",
+    "count_rate_condition",
+    "level_cells",
+    "rate_along_flow",
+    "rate_bound",
+    "tau_rate_function",
+]

@@ -33,52 +33,32 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from auv_lmpc.certified_region import parametrised_tau_h
 from auv_lmpc.controllers.lmpc_base import CONTRACTION_TOL, LIMIT_TOL
 from auv_lmpc.interval import enclose
 from auv_lmpc.level_sets import BacksteppingLevelSets
-from auv_lmpc.roa_certificate import EPS_ABS, EPS_REL, replace_fabs
-from auv_lmpc.vehicle import VehicleParams, coriolis_damping_force, damping
+from auv_lmpc.rate_bound import level_cells, rate_along_flow
+from auv_lmpc.roa_certificate import EPS_ABS, EPS_REL
+from auv_lmpc.vehicle import VehicleParams, damping
 
 
-def vdot_rate_function(sets: BacksteppingLevelSets) -> ca.Function:
+def vdot_rate_function(sets: BacksteppingLevelSets) -> tuple[ca.Function, ca.Function]:
     """``d/dt V_dot(t, x(t), B T)`` along the flow under a constant ``T``, as an SX function
     of the scalars ``(t, e_3, w_1..w_5, T_1..T_n, q_1..q_K)``, ``q_k`` standing for
-    ``sign(l_k)`` (module docstring). Outputs: the rate, then the ``l_k``."""
+    ``sign(l_k)`` (module docstring), and the function giving the ``l_k``
+    (:func:`auv_lmpc.rate_bound.rate_along_flow`)."""
     params, gains = sets.params, sets.law.gains
-    t, e3, w, tau_h, R, nu, e = parametrised_tau_h(sets)
-    n_T = params.B.shape[1]
-    T = ca.SX.sym("T", n_T)
-    sigma = w[2:5]
     Kd, Kp, Lam = (ca.DM(np.diag(g)) for g in (gains.Kd, gains.Kp, gains.Lambda))
-    v_dot = (
-        ca.dot(sigma, ca.DM(params.B) @ T - tau_h)
-        - ca.dot(R @ sigma, Kd @ (R @ sigma))
-        - ca.dot(sigma, damping(params, nu) @ sigma)
-        - ca.dot(e, Kp @ (Lam @ e))
-    )
-    raw = ca.Function("v_dot", [t, e3, w, T], [v_dot])
-    (v_p,), p, ells = replace_fabs(raw, [t, e3, w, T])
-    q = ca.SX.sym("q", len(p))
-    e_dot = R @ sigma - Lam @ e
-    nu_r = nu - sigma  # R^T (eta_d_dot - Lambda e), free of sigma
-    nu_dot = ca.DM(params.M_inv) @ (ca.DM(params.B) @ T - coriolis_damping_force(params, nu))
 
-    def along(expr: ca.SX, sigma_dot: ca.SX | None) -> ca.SX:
-        d = ca.jacobian(expr, t) + ca.jacobian(expr, e3) * e_dot[2]
-        d = d + ca.jacobian(expr, w[0:2]) @ e_dot[0:2]
-        if sigma_dot is not None:
-            d = d + ca.jacobian(expr, sigma) @ sigma_dot
-        return d
+    def v_dot(T: ca.SX, tau_h: ca.SX, R: ca.SX, nu: ca.SX, e: ca.SX, w: ca.SX) -> ca.SX:
+        sigma = w[2:5]
+        return (
+            ca.dot(sigma, ca.DM(params.B) @ T - tau_h)
+            - ca.dot(R @ sigma, Kd @ (R @ sigma))
+            - ca.dot(sigma, damping(params, nu) @ sigma)
+            - ca.dot(e, Kp @ (Lam @ e))
+        )
 
-    sigma_dot = nu_dot - along(nu_r, None)
-    rate = along(v_p, sigma_dot)
-    for pk, lk, qk in zip(p, ells, [q[i] for i in range(len(p))], strict=True):
-        rate = rate + ca.jacobian(v_p, pk) * qk * along(lk, sigma_dot)
-    rate = ca.substitute(rate, ca.vertcat(*p), ca.vertcat(*[ca.fabs(lk) for lk in ells]))
-    inputs = [t, e3] + [w[i] for i in range(5)] + [T[i] for i in range(n_T)]
-    inputs += [q[i] for i in range(len(p))]
-    return ca.Function("v_dot_rate", inputs, [rate, *ells])
+    return rate_along_flow(sets, v_dot, "v_dot_rate")
 
 
 def vdot_lipschitz_bound(
@@ -92,24 +72,11 @@ def vdot_lipschitz_bound(
     """``L >= sup |d/dt V_dot|`` on ``[0, t_end] x E_rho`` over every constant admissible
     thrust (W/s; module docstring), on cells of ``t_cell`` seconds times ``n_e3``
     heading-error cells; ``inf`` if a bracket is unbounded."""
-    fun = vdot_rate_function(sets)
-    k = np.concatenate([np.asarray(sets.law.gains.Kp[:2]), np.asarray(sets.params.M_diag)])
-    k3 = float(sets.law.gains.Kp[2])
-    e3_max = min(np.pi, float(np.sqrt(2.0 * rho / k3)))
-    w_max = np.sqrt(2.0 * rho / k)
-    n_t = max(1, int(np.ceil(t_end / t_cell)))
-    te = np.linspace(0.0, t_end, n_t + 1)
-    ee = np.linspace(-e3_max, e3_max, n_e3 + 1)
-    T0, E0 = np.meshgrid(np.arange(n_t), np.arange(n_e3), indexing="ij")
-    n = T0.size
-    n_T = sets.params.B.shape[1]
-    K = fun.n_in() - 7 - n_T
-    lo_rows = [te[T0.ravel()], ee[E0.ravel()]] + [np.full(n, -v) for v in w_max]
-    hi_rows = [te[T0.ravel() + 1], ee[E0.ravel() + 1]] + [np.full(n, v) for v in w_max]
-    lo_rows += [np.full(n, -sets.thrust_max)] * n_T + [np.full(n, -1.0)] * K
-    hi_rows += [np.full(n, sets.thrust_max)] * n_T + [np.full(n, 1.0)] * K
-    lo, hi = enclose(fun, np.vstack(lo_rows), np.vstack(hi_rows))
-    bound = np.maximum(np.abs(lo[0]), np.abs(hi[0]))
+    fun = vdot_rate_function(sets)[0]
+    n_q = fun.n_in() - 7 - sets.params.B.shape[1]
+    cells = level_cells(sets, rho=rho, t_end=t_end, t_cell=t_cell, n_e3=n_e3, n_q=n_q)
+    lo, hi = enclose(fun, *cells)
+    bound = np.maximum(np.abs(lo), np.abs(hi))
     if not np.all(np.isfinite(bound)):
         return float("inf")
     return float(bound.max() * (1.0 + EPS_REL) + EPS_ABS)
