@@ -40,6 +40,7 @@ SMALL = CertifySettings(
     seed=1,
     certificate_seconds=120.0,
     certificate_boxes=150,  # a box budget (reproducible) that proves a level on 1 s
+    tube_boxes=0,
 )
 
 
