@@ -23,7 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from auv_lmpc.guarantees import count_rises, decay_rate, one_step_bound, vdot_time_lipschitz
+from auv_lmpc.guarantees import (
+    count_rises,
+    decay_rate,
+    one_step_bound,
+    tolerated_force,
+    vdot_time_lipschitz,
+)
 from auv_lmpc.level_sets import scenario_level_sets
 from auv_lmpc.one_step import OneStepMap, linearised_bound
 from auv_lmpc.runner import run_scenario
@@ -70,7 +76,7 @@ def check(name: str) -> dict[str, object]:
         W_max=float(np.sqrt(rho)),
         eps=bound.eps_predictor + bound.eps_tolerance,
     )
-    gamma = decay_rate(sets.params, config.gains)
+    gamma = decay_rate(sets.params, sets.law.gains)
     L_proven = vdot_lipschitz_bound(sets, rho=rho, t_end=sc.duration)
     L_sampled = vdot_time_lipschitz(
         sets.params, sets.law, sets.reference, rho=rho, thrust_max=sets.thrust_max,
@@ -96,7 +102,7 @@ def check(name: str) -> dict[str, object]:
             "L_sampled_W_per_s": L_sampled,
             "largest_delta_sampled_L_s": 2.0 * gamma * rho / L_sampled,
         },
-        "tolerated_constant_force_N": gamma * float(np.sqrt(2.0 * rho * min(sets.params.M_diag))),
+        "tolerated_constant_force_N": tolerated_force(sets.params, gamma, rho),
         "closed_loop_sampled_ipopt": rises.as_dict(),
         "steps_tau_h_not_attained": None
         if result.result.saturated is None

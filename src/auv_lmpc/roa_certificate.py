@@ -40,7 +40,11 @@ wider relative to the initial grid). At the worst cell a real point is tried: th
 maximiser of the midpoint quadratic, scaled along its ray until the law itself
 (:meth:`~auv_lmpc.level_sets.BacksteppingLevelSets.thrust_excess`, an independent code
 path) says ``tau_h`` is unattainable; its ``V`` bounds the true level from above. The search
-stops when ``rho_cert >= (1 - tol) rho_upper`` or at the box or time budget.
+stops when ``rho_cert >= (1 - tol) rho_upper`` or at the box or time budget. If the budget
+runs out during a level, the partition reached is still bounded once more: a bisection on
+the level between the last certified one and the one being tried (the last
+:data:`FINAL_FRACTION` of the time budget is kept for it) certifies the largest level at
+which every cell of it is proven, instead of the schedule's last completed step.
 
 **Rounding.** Interval arithmetic and the eigen-decomposition round to nearest; every
 coefficient bracket is widened by :data:`EPS_REL` (relative) + :data:`EPS_ABS`, and a cell
@@ -165,6 +169,8 @@ class CertifiedLevel:
     seconds : wall time
     counterexample : the point behind ``rho_upper`` (``None`` if none)
     worst_cell : ``(t_0, t_1, e_0, e_1)`` of the cell that limits ``rho_cert``
+    extra : further JSON-ready fields (the initial grid: ``cell_seconds``, the length of
+        its time cells, ``t_end`` split evenly, and ``heading_cells``)
     """
 
     rho_cert: float
@@ -195,6 +201,7 @@ class CertifiedLevel:
                 "t": [self.worst_cell[0], self.worst_cell[1]],
                 "e3": [self.worst_cell[2], self.worst_cell[3]],
             },
+            **self.extra,
             "rounding": f"brackets widened by {EPS_REL:g} relative + {EPS_ABS:g} absolute;"
             " round-to-nearest arithmetic, not directed rounding",
         }
@@ -518,14 +525,15 @@ def cell_data(
 
 def cells_proven(
     fam: QuadraticFamily,
-    rho: float,
+    rho: float | np.ndarray,
     brackets: tuple[np.ndarray, np.ndarray],
     e_lo: np.ndarray,
     e_hi: np.ndarray,
 ) -> np.ndarray:
     """Whether each cell (its :func:`cell_data` and heading interval) is proven at the
-    level ``rho``: every functional within its bound on the cell's part of ``E_rho``."""
-    r2 = 2.0 * rho - fam.k3 * _heading_min2(e_lo, e_hi)
+    level ``rho`` (one for all cells, or one per cell): every functional within its bound
+    on the cell's part of ``E_rho``."""
+    r2 = 2.0 * np.asarray(rho, dtype=float) - fam.k3 * _heading_min2(e_lo, e_hi)
     out = r2 <= 0.0  # the cell lies outside the ellipsoid
     todo = np.nonzero(~out)[0]
     if todo.size:
@@ -649,7 +657,8 @@ def certify_level(
     The levels :data:`LEVEL_SCHEDULE` of the goal ``(1 - tol) rho_upper`` are proven in
     turn: the cells not yet proven at the level are bounded, the failing ones bisected,
     until every cell is proven (the level is certified; on to the next) or the budget runs
-    out (the last certified level is the answer). The failing cells are searched for a
+    out (then a bisection on the level over the partition reached, up to the level being
+    tried, gives the answer; module docstring). The failing cells are searched for a
     real counterexample; one below ``rho_upper`` lowers it and the goal.
 
     Parameters
@@ -690,19 +699,24 @@ def certify_level(
         if k.margin > 0.0 and (cex is None or k.V < cex.V):
             cex = k
     upper = fam.cap if cex is None else min(fam.cap, cex.V)
-    # a first upper bound from real points at zero heading error, one per initial time cell
-    for tc in 0.5 * (te[:-1] + te[1:]):
-        found = find_counterexample(fam, float(tc), 0.0, upper)
-        if found is not None and upper > found.V:
-            cex, upper = found, found.V
     certified = 0.0
     tried: set[tuple[float, float]] = set()
     status = "budget"
 
-    def spent() -> bool:
-        return boxes >= max_boxes or time.perf_counter() - tic > max_seconds
+    def spent() -> bool:  # a share of the time is kept for the final bisection
+        return boxes >= max_boxes or time.perf_counter() - tic > (1 - FINAL_FRACTION) * max_seconds
+
+    # a first upper bound from real points at zero heading error, one per initial time cell
+    # (within the time budget: a fine grid has many)
+    for tc in 0.5 * (te[:-1] + te[1:]):
+        if time.perf_counter() - tic > (1 - FINAL_FRACTION) * max_seconds:
+            break
+        found = find_counterexample(fam, float(tc), 0.0, upper)
+        if found is not None and upper > found.V:
+            cex, upper = found, found.V
 
     step = 0
+    rho = LEVEL_SCHEDULE[0] * (1.0 - tol) * upper
     while step < len(LEVEL_SCHEDULE) and not spent():
         rho = LEVEL_SCHEDULE[step] * (1.0 - tol) * upper
         if rho <= certified:
@@ -743,6 +757,12 @@ def certify_level(
             )
         if on_progress is not None:
             on_progress(certified, upper, boxes)
+    if certified < (1.0 - tol) * upper * (1.0 - 1e-12):
+        # the budget ran out during a level: the partition is still a proof at the least
+        # level each of its cells is proven at, found by bisection per cell
+        goal = min(rho, (1.0 - tol) * upper)  # the level the budget ran out on
+        level = _partition_level(fam, part, certified, goal, tic + max_seconds)
+        certified = max(certified, level)
     if certified >= (1.0 - tol) * upper * (1.0 - 1e-12):
         status = "converged"
     worst = int(np.argmin(part.proven_at))
@@ -761,7 +781,51 @@ def certify_level(
             float(part.e_lo[worst]),
             float(part.e_hi[worst]),
         ),
+        extra={"initial_grid": {"cell_seconds": float(wt0), "heading_cells": int(n_e3)}},
     )
+
+
+FINAL_BISECTIONS = 10
+"""Bisection steps of :func:`_partition_level` (the level to ``2**-10`` of its bracket)."""
+FINAL_FRACTION = 0.1
+"""Share of the time budget kept for :func:`_partition_level` when a level is not reached."""
+
+
+def _partition_level(
+    fam: QuadraticFamily,
+    part: _Partition,
+    lo: float,
+    hi: float,
+    deadline: float,
+    batch: int = 512,
+) -> float:
+    """The largest level in ``[lo, hi]`` at which every cell of ``part`` is proven, by
+    bisection on the level (:data:`FINAL_BISECTIONS` steps, each bounding the cells not yet
+    proven there, stopped at the first failing batch or at ``deadline``, a
+    ``time.perf_counter`` value); every cell is proven at ``lo``, the last certified level,
+    so the answer is a level the partition proves. ``proven_at`` is raised to it."""
+    good, bad = lo, hi
+    for _ in range(FINAL_BISECTIONS):
+        if not bad > good or time.perf_counter() > deadline:
+            break
+        mid = 0.5 * (good + bad)
+        idx = np.nonzero(part.proven_at < mid)[0]
+        ok = True
+        for start in range(0, idx.size, batch):
+            if time.perf_counter() > deadline:
+                return _raise_partition(part, good)
+            cells = idx[start : start + batch]
+            brackets = (part.lo[:, cells], part.hi[:, cells])
+            if not cells_proven(fam, mid, brackets, part.e_lo[cells], part.e_hi[cells]).all():
+                ok = False
+                break
+        good, bad = (mid, bad) if ok else (good, mid)
+    return _raise_partition(part, good)
+
+
+def _raise_partition(part: _Partition, level: float) -> float:
+    part.proven_at = np.maximum(part.proven_at, level)
+    return level
 
 
 def _search(
@@ -795,6 +859,7 @@ def _search(
 __all__ = [
     "EPS_ABS",
     "EPS_REL",
+    "FINAL_FRACTION",
     "CertificateError",
     "CertifiedLevel",
     "Counterexample",
