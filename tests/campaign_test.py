@@ -327,10 +327,25 @@ def test_bench_loop_splits_the_wall_time_and_checks_the_targets() -> None:
     assert (timing.solver, timing.integrator, timing.steps) == ("rti", "rk4", 5)
     shares = timing.shares
     assert all(v >= 0 for v in shares.values()) and sum(shares.values()) == pytest.approx(1.0)
-    assert shares["controller"] > shares["bookkeeping"]
+    # what each part took (no comparison between them: that would be a timed test)
+    assert timing.controller_s > 0 and timing.plant_s > 0
+    assert timing.controller_s + timing.plant_s <= timing.wall_s
+    assert timing.cpu_s > 0 and timing.steps_per_cpu_s == timing.steps / timing.cpu_s
     checked = targets(timing.steps_per_s, 1.0)
     assert checked["speed_up"] == {"value": 1.0, "target": TARGETS["speed_up"], "met": False}
     assert checked["rti_rk4_steps_per_s"]["met"] is (timing.steps_per_s >= 3000.0)
+
+
+def test_bench_scaling_times_one_campaign_in_process_and_on_the_workers(cluster_client) -> None:
+    from auv_lmpc.campaign.bench import SCALING_CAMPAIGN, time_scaling
+
+    spec = {**SCALING_CAMPAIGN, "samples": 3, "duration": 0.6}
+    out = time_scaling(CampaignConfig.model_validate(spec), cluster_client)
+    assert (out["runs"], out["workers"], out["duration_s"]) == (3, 2, 0.6)
+    ratio = out["workers_2_runs_per_s"] / out["workers_1_runs_per_s"]
+    assert out["speed_up"] == pytest.approx(ratio) and out["speed_up"] > 0
+    assert 0 < out["worker_busy_fraction"] <= 1
+    assert min(out["workers_1_run_wall_s"], out["workers_2_run_wall_s"]) > 0
 
 
 KILL = """
