@@ -5,8 +5,11 @@ For a dynamic-LMPC scenario it reports
 
 * the level on which ``tau_h`` is attainable twice: **certified** (a proof for all of
   ``{V <= rho_cert}`` and every time, :mod:`auv_lmpc.certified_region`) and the sampled
-  **estimate** ``rho`` (:mod:`auv_lmpc.level_sets`, never called certified; the
-  statements below use it, as before, and say so);
+  **estimate** ``rho`` (:mod:`auv_lmpc.level_sets`, never called certified). Every
+  statement below is made on the certified level (``level.rho_statements``, source
+  ``"certified"``); only where no certificate is available (a spline reference, a zero
+  budget or one that proves no level) on the estimate, and the report then says
+  ``"estimate"``;
 * the rate part of [A3] on the certified set (:mod:`auv_lmpc.rate_bound`): a proven bound
   ``D`` on ``|d tau_h / dt|`` and the per-sample change it allows against the rate limit,
   and per closed loop the steps where condition (R) held and ``tau_h`` was attained; and
@@ -19,7 +22,8 @@ For a dynamic-LMPC scenario it reports
   largest force by which the scenario's plant departs from the model along its run
   (:func:`auv_lmpc.guarantees.disturbance_force`);
 * the instantaneous sampled-data theorem [T5]: a sampled ``L`` and the largest
-  ``delta = 2 gamma rho / L`` for which its hypothesis ``beta / gamma <= rho`` can hold;
+  ``delta = 2 gamma rho / L`` for which its hypothesis ``beta / gamma <= rho`` can hold, and
+  the same with a proven ``L`` (:mod:`auv_lmpc.vdot_bound`): a largest ``delta`` that is a proof;
 * the sampled-data theorem [T5s] at the scenario's own ``delta``
   (:func:`auv_lmpc.guarantees.one_step_bound`): predictor error, zero-order-hold floor,
   no-rise level, ultimate bound, invariance, decay per sample (estimated hypotheses), and
@@ -58,6 +62,8 @@ from auv_lmpc.one_step import OneStepMap, linearised_bound
 from auv_lmpc.rate_bound import count_rate_condition, rate_bound
 from auv_lmpc.rate_tube import TubeSettings, count_tube_steps, tube_certificate
 from auv_lmpc.roa import certificate_summary, check_certificate_budget, estimate_and_certify
+from auv_lmpc.roa_certificate import CertifiedLevel
+from auv_lmpc.vdot_bound import t5_largest_delta, vdot_lipschitz_bound
 
 
 @dataclass(frozen=True)
@@ -225,11 +231,40 @@ def delta_window(
     }
 
 
+def statements_level(
+    rho_estimate: float, certified: CertifiedLevel | None, note: str | None
+) -> tuple[float, str, str]:
+    """The level every statement of ``certify`` is made on: ``(rho, source, note)``.
+
+    The certified level when the certificate proved one (``source = "certified"``), else
+    the sampled estimate (``"estimate"``, and the note says why and that it is no proof).
+
+    Examples
+    --------
+    >>> statements_level(31.9, None, "not computed (budget 0 s)")[:2]
+    (31.9, 'estimate')
+    """
+    if certified is not None and certified.rho_cert > 0.0:
+        return (
+            float(certified.rho_cert),
+            "certified",
+            "the certified level: tau_h attainable on all of {V <= rho} at every time"
+            " of the run (a proof; docs/theory.md section 7.4)",
+        )
+    why = note or "the certificate proved no level within its budget"
+    return (
+        float(rho_estimate),
+        "estimate",
+        f"no certified level ({why}): the statements use the sampled estimate, not a proof",
+    )
+
+
 def certify_scenario(
     scenario: Any, settings: CertifySettings | None = None, *, delta_search: bool = False
 ) -> dict[str, Any]:
     """The content of ``certify.json`` for a dynamic-LMPC ``scenario`` (with
-    ``delta_search``, also :func:`delta_window` on the estimated level).
+    ``delta_search``, also :func:`delta_window`), every statement on the certified level
+    (the estimate only without a certificate, and labelled so).
 
     Raises
     ------
@@ -251,7 +286,9 @@ def certify_scenario(
         n_starts=6,
         rng=np.random.default_rng(settings.seed),
     )
-    rho = level.rho
+    rho_estimate = level.rho
+    rho, source, level_note = statements_level(rho_estimate, certified, note)
+    proven = source == "certified"
     gamma = decay_rate(params, law.gains)
     force = tolerated_force(params, gamma, rho)
     L = vdot_time_lipschitz(
@@ -264,26 +301,34 @@ def certify_scenario(
         n_samples=settings.n_lipschitz,
         seed=settings.seed,
     )
+    L_proven = vdot_lipschitz_bound(sets, rho=rho, t_end=scenario.duration)
+    delta_proven = t5_largest_delta(gamma, rho, L_proven, params)
     ctrl = scenario.build_controller(reference)
     predictor = getattr(ctrl, "next_lyapunov", None)
     if not isinstance(predictor, SampledContraction):  # pragma: no cover - LMPC always has it
         raise ROAError("controller.kind: the scenario's controller has no predictor")
-    bound = one_step_bound(
-        params,
-        law,
-        reference,
-        predictor,
-        rho=rho,
-        delta=delta,
-        thrust_max=T_max,
-        t_end=scenario.duration,
-        n_times=settings.n_times,
-        n_points=settings.n_points,
-        n_predictor=settings.n_predictor,
-        n_sphere_times=settings.n_sphere_times,
-        n_radii=settings.n_radii,
-        seed=settings.seed,
-    )
+
+    def t5s_bound(eps_min: float = 0.0) -> Any:
+        return one_step_bound(
+            params,
+            law,
+            reference,
+            predictor,
+            rho=rho,
+            delta=delta,
+            thrust_max=T_max,
+            t_end=scenario.duration,
+            n_times=settings.n_times,
+            n_points=settings.n_points,
+            n_predictor=settings.n_predictor,
+            n_sphere_times=settings.n_sphere_times,
+            n_radii=settings.n_radii,
+            seed=settings.seed,
+            eps_predictor_min=eps_min,
+        )
+
+    bound = t5s_bound()
+    eps_sampled = float(bound.eps_predictor)
     zmap = OneStepMap(params, law, predictor.F, T_max)
     expansion = linearised_bound(
         zmap,
@@ -298,7 +343,7 @@ def certify_scenario(
     # the rate part of [A3] on the certified set (docs/theory.md section 7.5)
     rate = None
     step_limit = np.asarray(config.limits(params).step, dtype=float)
-    if certified is not None and certified.rho_cert > 0.0:
+    if proven and certified is not None:
         rate = rate_bound(
             sets, rho=certified.rho_cert, t_end=scenario.duration, sampling_period=delta
         )
@@ -345,6 +390,23 @@ def certify_scenario(
                 if rate is None or certified is None
                 else count_rate_condition(r, sets, rate.D, certified.rho_cert, step_limit),
             }
+    # [H1] covers the thrusts the sampled row admits: a sampled-form run whose realised
+    # predictor error exceeds the estimate refutes it. On the nominal plant ([A2]: the
+    # plant's force off the model is 0 along the run) that error is integration error and
+    # attained, so the [T5s] check is redone with eps_F raised to it and the rises are
+    # classified again; on another plant it includes model mismatch, which [H1] excludes.
+    exceeded = [
+        name
+        for name, loop in loops.items()
+        if name.endswith("/sampled") and loop["rises"]["max_predictor_error"] > eps_sampled
+    ]
+    raised = bool(exceeded) and disturbance is not None and disturbance[0] == 0.0
+    if raised:
+        realised = max(loops[name]["rises"]["max_predictor_error"] for name in exceeded)
+        bound = t5s_bound(realised)
+    if raised:
+        for name, loop in loops.items():
+            loop["rises"] = count_rises(results[name].result, rho, bound.V_no_rise).as_dict()
     tube_loops = _tube_loops(scenario, config, sets, settings, tube, results, certified, rho)
     cost = {
         mode: loops[f"{mode}/sampled"]["mean_solve_time_ms"]
@@ -359,7 +421,10 @@ def certify_scenario(
         "auxiliary_gains": config.auxiliary_gains_name,
         "gains": law.gains.model_dump(),
         "level": {
-            "rho": rho,
+            "rho": rho_estimate,
+            "rho_statements": rho,
+            "rho_statements_source": source,
+            "rho_statements_note": level_note,
             **certificate_summary(certified, note, level),
             "rho_unattainable_found": min(level.rho_sampling, level.rho_optimised),
             "worst_unattainable_point": level.worst,
@@ -370,6 +435,8 @@ def certify_scenario(
             "gamma_per_s": gamma,
             "time_constant_s": 1.0 / gamma,
             "tolerated_constant_force_N": force,
+            "tolerated_constant_force_level_source": source,
+            "tolerated_constant_force_on_estimate_N": tolerated_force(params, gamma, rho_estimate),
             "disturbance_force_max_N": None if disturbance is None else disturbance[0],
             "disturbance_force_max_inside_level_N": None if disturbance is None else disturbance[1],
             "robustness_remark_applies": disturbance is not None and disturbance[1] <= force,
@@ -379,8 +446,21 @@ def certify_scenario(
             "largest_delta_s": 2.0 * gamma * rho / L if L > 0 else None,
             "holds_at_delta": bool(L > 0 and delta <= 2.0 * gamma * rho / L),
             "note": "L is a sampled lower estimate, so the true largest delta is smaller",
+            "L_proven_W_per_s": L_proven,
+            "largest_delta_proven_s": delta_proven,
+            "holds_at_delta_proven": bool(delta <= delta_proven),
+            "proven_method": "L: interval bound of d/dt V_dot along the flow over [0, t_end]"
+            " x the bounding box of {V <= rho} x the thrust box (a proof, conservative);"
+            " delta: 2 (gamma rho - kappa^2 / (4 gamma) - eps_0) / L"
+            + ("" if proven else "; on the sampled estimate, so not a proof"),
+            "level_source": source,
         },
-        "sampled_theorem_T5s": bound.as_dict(),
+        "sampled_theorem_T5s": {
+            **bound.as_dict(),
+            "level_source": source,
+            "eps_predictor_sampled": eps_sampled,
+            "eps_predictor_raised_to_closed_loop": raised,
+        },
         "rate_part_A3": {
             **({} if rate is None else rate.as_dict(step_limit)),
             "tube_theorem": tube,
@@ -389,14 +469,7 @@ def certify_scenario(
         "linearised_bound_H2": asdict(expansion),
         "closed_loop": loops,
         "solve_time_ratio_sampled_over_instantaneous": cost,
-        # [H1] covers the thrusts the sampled row admits: its estimate is refuted by a
-        # sampled-form run whose realised predictor error exceeds it
-        "H1_estimate_exceeded_on": [
-            name
-            for name, loop in loops.items()
-            if name.endswith("/sampled")
-            and loop["rises"]["max_predictor_error"] > bound.eps_predictor
-        ],
+        "H1_estimate_exceeded_on": exceeded,
     }
     if delta_search:
         report["delta_search_T5s"] = delta_window(scenario, rho, settings)
@@ -430,7 +503,9 @@ def _tube_loops(
         "tube_source": source,
         "tube_proven": bool(proven is not None and c <= proven),
         "omega_level": level,
-        "omega_level_is": "certified" if level != rho else "sampled estimate",
+        "omega_level_is": "certified"
+        if certified is not None and certified.rho_cert > 0
+        else "sampled estimate",
         "runs": {},
     }
     form = config.contraction
@@ -457,4 +532,10 @@ def _tube_loops(
     return out
 
 
-__all__ = ["DELTA_SEARCH_EFFORT", "CertifySettings", "certify_scenario", "delta_window"]
+__all__ = [
+    "DELTA_SEARCH_EFFORT",
+    "CertifySettings",
+    "certify_scenario",
+    "delta_window",
+    "statements_level",
+]
