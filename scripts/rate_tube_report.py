@@ -32,7 +32,7 @@ RHO_CERT = {"case1": 0.1937, "case2": 0.2341, "case1-sampled": 25.24, "case2-sam
 """The certified levels of docs/theory.md §7.4."""
 
 
-def report(name: str, tube: float, modes: list[str], boxes: int) -> dict:
+def report(name: str, tube: float, modes: list[str], boxes: int, seconds: float) -> dict:
     sc = load_scenario(name)
     cfg = sc.controller
     _, sets = scenario_level_sets(sc, "the rate part is checked")
@@ -43,7 +43,7 @@ def report(name: str, tube: float, modes: list[str], boxes: int) -> dict:
         rate_max=cfg.thrust_rate_max,
         gamma=decay_rate(sets.params, cfg.gains),
         t_end=sc.duration,
-        settings=TubeSettings(full_boxes=boxes),
+        settings=TubeSettings(full_boxes=boxes, full_seconds=seconds),
     )
     print(f"\n{name}: weights {np.round(theorem['weights'], 3).tolist()}")
     print(
@@ -97,9 +97,11 @@ def main() -> None:
     parser.add_argument("--tube", type=float, default=50.0, help="candidate_tube (N) of the runs")
     parser.add_argument("--modes", default="ipopt,rti", help="solver modes of the runs")
     parser.add_argument("--boxes", type=int, default=20_000, help="boxes per bound")
+    parser.add_argument("--seconds", type=float, default=20.0, help="seconds per bound at most")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
-    out = {c: report(c, args.tube, args.modes.split(","), args.boxes) for c in args.cases}
+    modes = [m for m in args.modes.split(",") if m]
+    out = {c: report(c, args.tube, modes, args.boxes, args.seconds) for c in args.cases}
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=1, default=float))
 

@@ -83,43 +83,62 @@ def test_bounds_hold_at_points_of_the_set(tube_setup) -> None:  # type: ignore[n
         assert max(values) <= b.upper and b.lower <= b.upper
 
 
+def _sample_move(sets, plant, t, state, T, delta, rho_bar):  # type: ignore[no-untyped-def]
+    """``|T - T*(t + delta)|_inf`` after holding ``T`` for a sample, or ``None`` if the flow
+    leaves ``E_rhobar`` at one of five points of the sample."""
+    for _ in range(5):
+        state = integrate_hold(plant, t, state, T, delta / 5)
+        t += delta / 5
+        out = sets.law.evaluate(state, sets.reference.evaluate([t]), 0)
+        if rho_bar < out.V:
+            return None
+    return float(np.max(np.abs(T - sets.params.B_pinv @ out.tau)))
+
+
 def test_proven_move_bounds_one_sample_flows(tube_setup) -> None:  # type: ignore[no-untyped-def]
-    """From states in ``E_rho`` with ``T = T*_k + d_0``, ``|d_0| <= c``, held for a sample:
-    wherever the flow stays in ``E_rhobar`` (it must, by the theorem's V bound, while
-    ``|T - T*| <= W``), ``|T_k - T*_{k+1}| <= c + m(c)``, and the move is at least the
-    tube's own ``c`` (the offset is not undone within a sample)."""
+    """From states in ``E_rho`` with ``T = T*_k + d_0``, ``|d_0| <= c``, held for a sample —
+    random ones, and the steps of a closed loop with the tube — wherever the flow stays in
+    ``E_rhobar``, ``|T_k - T*_{k+1}| <= c + m(c)``; and the move is at least about the tube's
+    own ``c`` (the offset is not undone within a sample)."""
     sc, sets, funcs = tube_setup
     P, cfg = sets.params, sc.controller
-    delta, rho, W, c = 0.05, 0.02, 20.0, 8.0
+    delta, rho, W, c = 0.05, 2.0, 20.0, 8.0
     gamma = decay_rate(P, cfg.gains)
     row = tube_row(
         funcs, sets, rho=rho, W=W, gamma=gamma, delta=delta, t_end=sc.duration, max_boxes=1500
     )
     assert row.rho_bar == pytest.approx(level_over_sample(rho, W, gamma, tube_force_gain(P), delta))
+    assert row.move(c) > row.move(0.0) == pytest.approx(row.beta * growth(row.mu, delta) * row.F0)
     plant = DynamicPlant(P)
     rng = np.random.default_rng(5)
-    moves, kept = [], 0
+    moves = []
     for x in _random_points(sets, rho, 12, rng).T:
         state, ref = _state(sets, x)
-        T_star = P.B_pinv @ sets.law.evaluate(state, ref, 0).tau
-        d0 = c * rng.choice([-1.0, 1.0], size=4)
-        T = T_star + d0
-        path, t = state, float(x[0])
-        for _ in range(5):  # the whole sample must stay in E_rhobar, not only its end
-            path = integrate_hold(plant, t, path, T, delta / 5)
-            t += delta / 5
-            out = sets.law.evaluate(path, sets.reference.evaluate([t]), 0)
-            if row.rho_bar < out.V:
-                break
-        if row.rho_bar < out.V:
-            continue
-        kept += 1
-        moves.append(float(np.max(np.abs(T - P.B_pinv @ out.tau))))
-    assert kept >= 10
-    assert max(moves) <= c + row.move(c)
-    assert min(moves) >= 0.5 * c and row.move(c) > row.move(0.0) == pytest.approx(
-        row.beta * growth(row.mu, delta) * row.F0
+        T = P.B_pinv @ sets.law.evaluate(state, ref, 0).tau + c * rng.choice([-1.0, 1.0], size=4)
+        moves.append(_sample_move(sets, plant, float(x[0]), state, T, delta, row.rho_bar))
+    kept = [m for m in moves if m is not None]
+    assert len(kept) >= 10 and max(kept) <= c + row.move(c) and min(kept) >= 0.5 * c
+    # the steps of a closed loop with the tube, at delta = 0.05 s, once inside E_rho
+    loop = variant("case1-sampled", duration=4.0)
+    loop = loop.model_copy(
+        update={
+            "controller": loop.controller.model_copy(
+                update={"sampling_period": delta, "candidate_tube": c, "solver": "rti"}
+            )
+        }
     )
+    r = run_scenario(loop).result
+    checked = 0
+    for k in range(len(r.commands) - 1):
+        law = sets.law.evaluate(r.states[k], r.reference.at(k), 0)
+        T = np.asarray(r.commands[k], dtype=float)
+        if rho < law.V or np.max(np.abs(T - P.B_pinv @ law.tau)) > c + 1e-6:
+            continue
+        move = _sample_move(sets, plant, float(r.t[k]), r.states[k], T, delta, row.rho_bar)
+        if move is not None:
+            checked += 1
+            assert move <= c + row.move(c)
+    assert checked >= 10
 
 
 def test_tube_steps_are_counted_after_entering_the_set() -> None:
