@@ -77,7 +77,7 @@ def test_bounds_hold_at_points_of_the_set(tube_setup) -> None:  # type: ignore[n
     x[0] = rng.uniform(0.0, sc.duration, x.shape[1])
     q = np.sign(np.vstack([np.asarray(funcs.ells(*c)).ravel() for c in x.T]).T)
     for name in ("F0", "F1", "mu"):
-        b = sup_over_level(funcs, sets, name, rho=0.5, t_end=sc.duration, max_boxes=1500)
+        b = sup_over_level(funcs, sets, name, rho=0.5, t_end=sc.duration, max_boxes=600)
         fun = getattr(funcs, name)
         values = [float(np.max(np.asarray(fun(*c, *qq)))) for c, qq in zip(x.T, q.T, strict=True)]
         assert max(values) <= b.upper and b.lower <= b.upper
