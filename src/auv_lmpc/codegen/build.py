@@ -1,9 +1,10 @@
 """Compile a generated C package: the shared library Python loads, the example program, a
 cross build, and the cache that builds each configuration once.
 
-Every build uses the flags the package's ``Makefile`` uses (``-std=c99 -O2 -Wall -Wextra
+Every build uses the flags the package's ``Makefile`` uses (``-std=c99 -O3 -Wall -Wextra
 -Werror``; CasADi's generated file with :data:`~auv_lmpc.codegen.generate.CASADI_WARNING_FLAGS`
-added), calling the compiler directly so that no ``make`` is needed.
+added), calling the compiler directly so that no ``make`` is needed; cross builds, measured
+for code size, use ``-O2`` (:func:`optimisation`).
 """
 
 from __future__ import annotations
@@ -35,7 +36,12 @@ from auv_lmpc.codegen.generate import (
 )
 
 WARN = ("-std=c99", "-Wall", "-Wextra", "-Werror")
-OPT = ("-O2",)
+OPT = ("-O3",)
+"""Optimisation of host builds (the shared library, ``example_main``): the same bits as
+``-O2`` (``-std=c99`` allows no fused multiply-adds) and a faster step
+(``docs/embedded.md``)."""
+CROSS_OPT = ("-O2",)
+"""Optimisation of cross builds (:func:`cross_build`): their code size is what is reported."""
 SOURCES = ("lmpc.c", "lmpc_daqp.c", CASADI_FILE, *(f"daqp/src/{n}" for n in DAQP_SOURCES))
 """Every C source of the controller (the example program aside): the step, the DAQP
 glue, CasADi's functions and DAQP itself."""
@@ -44,6 +50,18 @@ CORTEX_M7 = ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb")
 CROSS_COMPILERS = ("aarch64-linux-gnu-gcc", "arm-none-eabi-gcc")
 """Cross compilers :func:`cross_build` knows (bare-metal ``arm-none-eabi`` for a
 Cortex-M7 with its double-precision FPU: :data:`CORTEX_M7`)."""
+
+
+def optimisation(compiler: str) -> tuple[str, ...]:
+    """The optimisation flags a build with ``compiler`` uses: :data:`CROSS_OPT` for one of
+    :data:`CROSS_COMPILERS`, else :data:`OPT`.
+
+    Examples
+    --------
+    >>> optimisation("gcc"), optimisation("/usr/bin/arm-none-eabi-gcc")
+    (('-O3',), ('-O2',))
+    """
+    return CROSS_OPT if Path(compiler).name in CROSS_COMPILERS else OPT
 
 
 def find_compiler() -> str | None:
@@ -87,7 +105,7 @@ def compile_objects(
         objects.append(obj)
         if reuse and obj.exists() and obj.stat().st_mtime >= (package / src).stat().st_mtime:
             continue
-        flags = list(WARN) + list(OPT) + list(extra) + list(callgraph_flags(cc))
+        flags = list(WARN) + list(optimisation(cc)) + list(extra) + list(callgraph_flags(cc))
         if src == CASADI_FILE:
             flags += CASADI_WARNING_FLAGS.split()
         if src.startswith("daqp/"):
@@ -146,7 +164,7 @@ def build_example(
         [
             cc,
             *WARN,
-            *OPT,
+            *optimisation(cc),
             *extra,
             "-Idaqp/include",
             "example_main.c",
@@ -168,7 +186,7 @@ class CodeSize:
     Attributes
     ----------
     compiler : the cross compiler
-    flags : the target flags used (besides the package's ``-std=c99 -O2 -Wall ...``)
+    flags : the target flags used (besides ``-std=c99 -O2 -Wall ...``, :data:`CROSS_OPT`)
     text, data, bss : summed over the controller's own objects (:data:`CONTROLLER_OBJECTS`:
         the step, the DAQP glue, CasADi's functions)
     daqp_text, daqp_data, daqp_bss : summed over DAQP's objects (``daqp/src/*.o``)
@@ -328,6 +346,7 @@ class ExampleTiming:
     steps: int
     median_us: float
     p95_us: float
+    p99_us: float
     max_us: float
     mean_us: float
     fallbacks: int
@@ -357,8 +376,8 @@ def run_example(
     if proc.returncode != 0:
         raise CodegenError(f"example_main failed: {proc.stderr.strip()[:500]}")
     m = re.search(
-        r"over (\d+) steps .*median ([\d.]+) us, p95 ([\d.]+) us, max ([\d.]+) us, "
-        r"mean ([\d.]+) us; fallbacks (\d+)",
+        r"over (\d+) steps .*median ([\d.]+) us, p95 ([\d.]+) us, p99 ([\d.]+) us, "
+        r"max ([\d.]+) us, mean ([\d.]+) us; fallbacks (\d+)",
         proc.stderr,
     )
     if m is None:  # pragma: no cover - the template prints this line
@@ -367,8 +386,9 @@ def run_example(
         steps=int(m.group(1)),
         median_us=float(m.group(2)),
         p95_us=float(m.group(3)),
-        max_us=float(m.group(4)),
-        mean_us=float(m.group(5)),
-        fallbacks=int(m.group(6)),
+        p99_us=float(m.group(4)),
+        max_us=float(m.group(5)),
+        mean_us=float(m.group(6)),
+        fallbacks=int(m.group(7)),
         csv=proc.stdout,
     )
