@@ -75,9 +75,9 @@ class SampledDataBound:
     n_samples_h2, n_samples_h1 : number of sampled points (H2: random and optimised)
     V_no_rise_random : the no-rise level from the random points alone (for comparison:
         random points miss the worst direction, so it is smaller)
-    level_largest_certified : the largest level ``rho' <= rho`` at which
+    level_largest_invariant : the largest level ``rho' <= rho`` at which
         ``g(sqrt(rho')) + eps <= sqrt(rho')`` holds on the estimated envelope (``{V <= rho'}``
-        invariant; 0 if none)
+        invariant on the estimate; 0 if none)
     method : how the hypotheses were established
     """
 
@@ -94,7 +94,7 @@ class SampledDataBound:
     n_samples_h2: int
     n_samples_h1: int
     V_no_rise_random: float
-    level_largest_certified: float
+    level_largest_invariant: float
     method: str = (
         "estimate: H2 from random points of {V <= rho} and the worst point of each level"
         " sphere found by maximising the one-step map (trust-region steps on its"
@@ -171,6 +171,7 @@ def one_step_bound(
     n_sphere_times: int = 48,
     n_radii: int = 24,
     seed: int = 0,
+    eps_predictor_min: float = 0.0,
 ) -> SampledDataBound:
     """Estimate H1 and H2 on ``{V <= rho}`` and the ultimate bound (see the module docstring).
 
@@ -196,6 +197,9 @@ def one_step_bound(
         the worst point of the sphere is searched (:mod:`auv_lmpc.one_step`).
     seed
         Random seed.
+    eps_predictor_min
+        A predictor error already observed elsewhere (a closed loop's realised error, an
+        attained value too): ``eps_F`` is at least this.
     """
     rng = np.random.default_rng(seed)
     sets = BacksteppingLevelSets(params, law, reference, thrust_max)
@@ -268,6 +272,7 @@ def one_step_bound(
     # The answer check accepts V_pred <= V_aux + tol: W_pred <= W_aux + sqrt(tol).
     tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * (max(row_scales) if row_scales else 0.0)
     eps_c = float(np.sqrt(tol))
+    eps_F = max(eps_F, float(eps_predictor_min))
     eps = eps_F + eps_c
     env = envelope_bound(np.asarray(W0), np.asarray(W1), eps, float(np.sqrt(rho)))
     env_random = envelope_bound(
@@ -287,7 +292,7 @@ def one_step_bound(
         n_samples_h2=len(W0),
         n_samples_h1=len(points),
         V_no_rise_random=env_random["W_no_rise"] ** 2 if n_random else float("nan"),
-        level_largest_certified=env["W_invariant"] ** 2,
+        level_largest_invariant=env["W_invariant"] ** 2,
     )
 
 
