@@ -20,6 +20,7 @@ from auv_lmpc.cli_common import (
     OverwriteOption,
     SeedOption,
     _fmt,
+    certificate_cell,
     console,
     load_or_exit,
     out_option,
@@ -95,11 +96,7 @@ def roa(
         ("rho certified (proof)", _fmt(summary["rho_certified"])),
         (
             "certificate",
-            f"{cert['status']}, {cert['boxes']} boxes, {cert['seconds']:.0f} s,"
-            f" initial grid {cert['initial_grid']['cell_seconds']:g} s x"
-            f" {cert['initial_grid']['heading_cells']}"
-            if cert["available"]
-            else str(cert["reason"]),
+            certificate_cell(cert),
         ),
         (
             "smallest unattainable V found (certificate / sampling)",

@@ -24,6 +24,7 @@ from auv_lmpc.cli_common import (
     OverwriteOption,
     SeedOption,
     _fmt,
+    certificate_cell,
     console,
     load_or_exit,
     out_option,
@@ -99,11 +100,7 @@ def certify(
         ("rho certified (tau_h attainable; proof)", _fmt(lv["rho_certified"])),
         (
             "certificate",
-            f"{cert['status']}, {cert['boxes']} boxes, {cert['seconds']:.0f} s,"
-            f" initial grid {cert['initial_grid']['cell_seconds']:g} s x"
-            f" {cert['initial_grid']['heading_cells']}"
-            if cert["available"]
-            else str(cert["reason"]),
+            certificate_cell(cert),
         ),
         ("rho (tau_h attainable; sampled estimate)", _fmt(lv["rho"])),
         (

@@ -271,6 +271,18 @@ def _fmt(value: Any, unit: str = "", scale: float = 1.0, digits: int = 4) -> str
     return f"{value * scale:.{digits}g}{unit}"
 
 
+def certificate_cell(cert: dict[str, Any]) -> str:
+    """The certificate's table cell for ``roa`` and ``certify``: status, effort and initial
+    grid, or why there is no certificate."""
+    if not cert["available"]:
+        return str(cert["reason"])
+    grid = cert["initial_grid"]
+    return (
+        f"{cert['status']}, {cert['boxes']} boxes, {cert['seconds']:.0f} s,"
+        f" initial grid {grid['cell_seconds']:g} s x {grid['heading_cells']}"
+    )
+
+
 def default_out_dir(name: str) -> Path:
     """A new folder ``runs/<name>-<timestamp>``."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")

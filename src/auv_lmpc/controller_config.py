@@ -27,7 +27,7 @@ from auv_lmpc.controllers.base import Controller
 from auv_lmpc.controllers.cascade import CascadeController, VelocityController, VelocityGains
 from auv_lmpc.controllers.kinematic_lmpc import KinematicLMPC
 from auv_lmpc.controllers.lmpc import DynamicLMPC
-from auv_lmpc.controllers.lmpc_base import LMPCProblem
+from auv_lmpc.controllers.lmpc_base import LMPCProblem, check_candidate_tube
 from auv_lmpc.controllers.los import LOSGains, LOSGuidance
 from auv_lmpc.controllers.ocp import OCPWeights
 from auv_lmpc.controllers.pid import PIDController, PIDGains
@@ -215,11 +215,8 @@ class LMPCConfig(BaseModel):
     @classmethod
     def _tube_within_rate(cls, v: float | None, info: ValidationInfo) -> float | None:
         rate, delta = info.data.get("thrust_rate_max"), info.data.get("sampling_period")
-        if v is not None and rate is not None and delta is not None and v > rate * delta:
-            raise ValueError(
-                f"{v:g} N exceeds the per-sample rate limit thrust_rate_max * sampling_period"
-                f" = {rate * delta:g} N; choose a value in (0, {rate * delta:g}] or remove it"
-            )
+        if v is not None and rate is not None and delta is not None:
+            check_candidate_tube(v, rate * delta)
         return v
 
     @field_validator("Q", "P")

@@ -268,11 +268,13 @@ class LMPCProblem:
                 f" got {self.contraction_form!r}"
             )
         if self.candidate_tube is not None:
-            check_candidate_tube(self.candidate_tube, self.limits)
+            check_candidate_tube(self.candidate_tube, float(np.min(self.limits.step)))
 
 
-def check_candidate_tube(value: float, limits: InputLimits, field: str = "candidate_tube") -> None:
-    """Refuse a tube width that is not a finite number in ``(0, Delta T]``.
+def check_candidate_tube(value: float, delta_T: float, field: str = "candidate_tube") -> None:
+    """Refuse a tube width that is not a finite number in ``(0, delta_T]``, ``delta_T`` the
+    per-sample rate limit (N; ``thrust_rate_max * sampling_period``). The one check of the
+    option, for :class:`LMPCProblem` and the scenario's ``[controller]`` alike.
 
     Raises
     ------
@@ -281,20 +283,19 @@ def check_candidate_tube(value: float, limits: InputLimits, field: str = "candid
 
     Examples
     --------
-    >>> lim = InputLimits(np.array([500.0]), np.array([200.0]))
-    >>> check_candidate_tube(50.0, lim)
-    >>> check_candidate_tube(250.0, lim)  # doctest: +ELLIPSIS
+    >>> check_candidate_tube(50.0, 200.0)
+    >>> check_candidate_tube(250.0, 200.0)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    ValueError: candidate_tube = 250 N exceeds ... Delta T = 200 N ...; choose a value in (0, 200]
+    ValueError: candidate_tube = 250 N exceeds ... Delta T = 200 N ... (0, 200] or remove it
     """
-    dT = float(np.min(limits.step))
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"{field} must be a positive finite number of newtons, got {value!r}")
-    if value > dT:
+    if value > delta_T:
         raise ValueError(
-            f"{field} = {value:g} N exceeds the per-sample rate limit Delta T = {dT:g} N"
-            f" (thrust_rate_max * sampling_period); choose a value in (0, {dT:g}]"
+            f"{field} = {value:g} N exceeds the per-sample rate limit Delta T = {delta_T:g} N"
+            f" (thrust_rate_max * sampling_period); choose a value in (0, {delta_T:g}]"
+            " or remove it"
         )
 
 
