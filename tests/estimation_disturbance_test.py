@@ -9,8 +9,6 @@ import pytest
 
 from auv_lmpc.controllers.base import DisturbanceError
 from auv_lmpc.controllers.ocp import OCPWeights, TrackingOCP
-from auv_lmpc.estimation.ekf import ExtendedKalmanFilter
-from auv_lmpc.runner import run_scenario
 from auv_lmpc.scenario import load_scenario
 from auv_lmpc.vehicle import disturbance_force, load_vehicle
 
@@ -31,30 +29,6 @@ def test_set_disturbance_names_the_non_finite_component_and_keeps_the_last(kind:
         ctrl.set_disturbance(np.zeros(3))
     np.testing.assert_array_equal(ctrl._disturbance, D)
     assert issubclass(DisturbanceError, ValueError)
-
-
-@pytest.mark.parametrize(("attr", "size", "key"), [("disturbance", 5, "disturbance_held"),
-                                                   ("state", 6, "state_held")])  # fmt: skip
-def test_closed_loop_holds_the_last_finite_estimate(monkeypatch, attr, size, key) -> None:
-    # An estimator whose disturbance (or state) goes NaN from t = 1 s: the run neither
-    # raises nor applies a NaN or out-of-limit thrust; the held instants are counted.
-    real = getattr(ExtendedKalmanFilter, attr)
-
-    def flaky(self: ExtendedKalmanFilter) -> np.ndarray:
-        d = real.fget(self)
-        return np.full(size, np.nan) if self.t >= 1.0 - 1e-9 else d
-
-    monkeypatch.setattr(ExtendedKalmanFilter, attr, property(flaky))
-    sc = load_scenario("case1-current-ekf").model_copy(update={"duration": 2.0})
-    run = run_scenario(sc)
-    m = run.metrics
-    assert m[key] == 6  # t = 1.0, 1.2, ..., 2.0
-    assert np.all(np.isfinite(run.result.commands))
-    assert np.all(np.isfinite(run.result.measured))
-    assert m["thrust_limit_violations"] == 0 and m["rate_limit_violations"] == 0
-    assert m["fallback_count"] == 0
-    if attr == "state":  # the controller acted on the last finite estimate (t = 0.8 s)
-        np.testing.assert_array_equal(run.result.measured[4], run.result.measured[10])
 
 
 def test_offset_free_cost_does_not_charge_the_thrust_that_cancels_the_disturbance() -> None:

@@ -27,6 +27,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from auv_lmpc.compare import (
     ComparisonError,
 )
+from auv_lmpc.estimation.feedback import EstimatorError
 from auv_lmpc.expressions import ExpressionError
 from auv_lmpc.feasibility import ActuationError, InfeasibleReferenceError, check_reference
 from auv_lmpc.input_files import describe_validation_error
@@ -71,6 +72,7 @@ USER_ERRORS: tuple[type[Exception], ...] = (
     FileNotFoundError,
     ROAError,
     PlantIntegrationError,
+    EstimatorError,
     VehicleFileError,
     OutputFolderError,
 )

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_lmpc.controllers.base import Controller, DisturbanceAware, StepStatus
-from auv_lmpc.estimation.feedback import Estimate, SensorFeedback
+from auv_lmpc.estimation.feedback import Estimate, EstimatorError, SensorFeedback
 from auv_lmpc.plant import Plant, PlantIntegrationError, integrate_hold
 from auv_lmpc.reference import Reference, ReferenceSample
 
@@ -193,8 +193,11 @@ def simulate(
         where it is not finite the controller keeps the last finite one, and the run
         counts it in ``estimation.counts["disturbance_held"]`` (``metrics.json``). Likewise
         at an instant where the estimated *state* is not finite the controller acts on the
-        last finite one (at ``t = 0``: ``state0``), counted in ``state_held``; the
-        estimator is not restarted.
+        last finite one (at ``t = 0``: ``state0``), counted in ``state_held``. A
+        non-finite estimate is first restarted by ``feedback`` (counted in
+        ``estimator_resets``, :class:`~auv_lmpc.estimation.feedback.SensorFeedback`); an
+        estimator that cannot recover stops the run like a plant that cannot be
+        integrated (below).
     on_step
         Called as ``on_step(k, n)`` after each step (progress reporting).
 
@@ -203,12 +206,15 @@ def simulate(
     SimulationResult
         The whole run; or, if the plant cannot be integrated over a step (its state or a
         disturbance diverges), the steps before it with ``completed = False``, ``t[-1]``
-        the instant it stopped at and ``stop_reason`` the integrator's message.
+        the instant it stopped at and ``stop_reason`` the integrator's message; likewise
+        if the estimator's output stays non-finite after its restarts
+        (:class:`~auv_lmpc.estimation.feedback.EstimatorError`).
 
     Raises
     ------
-    PlantIntegrationError
-        If the plant cannot be integrated over the very first step (nothing to keep).
+    PlantIntegrationError, EstimatorError
+        If the plant cannot be integrated, or the estimator not recovered, over the very
+        first step (nothing to keep).
     """
     delta = controller.sampling_period
     n = int(round(duration / delta))
@@ -319,7 +325,7 @@ def simulate(
                 if t_now < t[k + 1] - 1e-12:
                     state = integrate_hold(plant, t_now, state, cmd, float(t[k + 1]) - t_now)
                 measured[k + 1] = seen(k + 1, feedback.estimate(float(t[k + 1]), cmd))
-        except PlantIntegrationError as exc:
+        except (PlantIntegrationError, EstimatorError) as exc:
             if k == 0:
                 raise
             # Keep the k steps simulated so far; step k's command was never completed.

@@ -25,7 +25,12 @@ from auv_lmpc.estimation.ekf import (
     EKFSettings,
     ExtendedKalmanFilter,
 )
-from auv_lmpc.estimation.feedback import Estimate, LatestReadings, SensorFeedback
+from auv_lmpc.estimation.feedback import (
+    Estimate,
+    EstimatorError,
+    LatestReadings,
+    SensorFeedback,
+)
 from auv_lmpc.estimation.sensors import (
     HeadingSensor,
     Measurement,
@@ -42,6 +47,7 @@ __all__ = [
     "EKFSettings",
     "Estimate",
     "EstimatorConfig",
+    "EstimatorError",
     "ExtendedKalmanFilter",
     "HeadingSensor",
     "LatestReadings",

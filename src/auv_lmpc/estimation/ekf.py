@@ -237,6 +237,28 @@ class ExtendedKalmanFilter:
         self.forced = 0
         self._streak = {}
 
+    def restart(self, t: float, z: np.ndarray) -> None:
+        """Re-initialise at ``t`` from the mean ``z`` (every component of :attr:`names`)
+        with the prior covariance ``P = diag(prior_std^2)``, keeping the run's counts: the
+        recovery from a non-finite estimate (:class:`~auv_lmpc.estimation.feedback.SensorFeedback`).
+
+        Examples
+        --------
+        >>> from auv_lmpc.vehicle import load_vehicle
+        >>> ekf = ExtendedKalmanFilter(load_vehicle("falcon"), EKFSettings())
+        >>> ekf.reset(0.0, np.zeros(6))
+        >>> ekf.restart(2.0, np.full(12, 0.1))
+        >>> ekf.t, float(ekf.z[0]), float(ekf.std[0])
+        (2.0, 0.1, 0.5)
+        """
+        z = np.asarray(z, dtype=float)
+        if z.shape != (self.nz,) or not np.all(np.isfinite(z)):
+            raise ValueError(f"restart: needs {self.nz} finite entries ({', '.join(self.names)})")
+        self.z = z.copy()
+        self.P = np.diag(np.square(self.settings.prior_std()))
+        self.t = float(t)
+        self._streak = {}
+
     def predict(self, t: float, command: np.ndarray) -> None:
         """Propagate ``z`` and ``P`` to ``t`` with the thrust ``command`` held."""
         span = float(t) - self.t

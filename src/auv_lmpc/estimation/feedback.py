@@ -14,10 +14,24 @@ Two estimators implement :class:`StateEstimator`:
   state, current and force bias;
 * :class:`LatestReadings` (no ``[estimator]``): each component is the latest reading of
   the sensor that measures it, held — what a controller without a filter sees.
+
+*A non-finite estimate is restarted, never held for the rest of the run.* When the
+estimate (state, disturbance, any component of ``z``, or its covariance) is not finite
+after a sampling period's readings, :meth:`SensorFeedback.estimate` re-initialises the
+estimator at the last instant whose estimate was finite, from that estimate as the mean
+with the prior covariance (``restart``; an estimator without one is ``reset`` from the
+last finite state), processes the period's readings again, and counts the restart in
+``estimator_resets`` (logged as a warning). The reset covariance makes the next readings
+count fully: a USBL fix moves the position by about ``P0 / (P0 + R) = 0.8`` of its
+innovation. If the estimate is still not finite, the period's readings are left out; if
+it stays non-finite for :data:`MAX_CONSECUTIVE_RESETS` + 1 sampling instants in a row, the
+estimator cannot recover and :class:`EstimatorError` stops the run (the simulation keeps
+what it simulated, ``completed = False``, the message as ``stop_reason``).
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -25,6 +39,17 @@ import numpy as np
 
 from auv_lmpc.estimation.sensors import Measurement, SensorSuite
 from auv_lmpc.vehicle import STATE_NAMES
+
+logger = logging.getLogger(__name__)
+
+MAX_CONSECUTIVE_RESETS = 5
+"""Sampling instants in a row at which a restarted estimator may still be non-finite
+before :class:`SensorFeedback` gives up with :class:`EstimatorError` (1 s at 0.2 s)."""
+
+
+class EstimatorError(RuntimeError):
+    """The estimator's output stayed non-finite after :data:`MAX_CONSECUTIVE_RESETS`
+    restarts in a row: the closed loop cannot go on on a frozen estimate."""
 
 
 class StateEstimator(Protocol):
@@ -165,6 +190,11 @@ class SensorFeedback:
         The sensors (fresh generators for this run).
     estimator
         What turns the readings into a state.
+
+    Attributes
+    ----------
+    resets : the restarts after a non-finite estimate in this run (``estimator_resets``;
+        see the module docstring)
     """
 
     def __init__(self, sensors: SensorSuite, estimator: StateEstimator) -> None:
@@ -172,6 +202,9 @@ class SensorFeedback:
         self.estimator = estimator
         self.names = tuple(estimator.names)
         self._pending: list[Measurement] = []
+        self.resets = 0
+        self._failures = 0
+        self._good: tuple[float, np.ndarray, np.ndarray] = (0.0, np.zeros(0), np.zeros(6))
 
     def times(self, t0: float, t1: float) -> np.ndarray:
         """The sensor instants in ``(t0, t1]``."""
@@ -181,30 +214,95 @@ class SensorFeedback:
         """Start the estimator at ``t0`` (prior: ``state0``, the scenario's initial state)."""
         self.estimator.reset(t0, state0)
         self._pending = []
+        self.resets = 0
+        self._failures = 0
+        self._good = (float(t0), self.estimator.z.copy(), np.asarray(state0, dtype=float).copy())
 
     def measure(self, t: float, state: np.ndarray) -> None:
         """Take the readings due at ``t`` from the plant's true ``state``."""
         self._pending.extend(self.sensors.measure(t, state))
 
     def estimate(self, t: float, command: np.ndarray) -> Estimate:
-        """Process the pending readings (``command`` held since the last call) up to ``t``."""
+        """Process the pending readings (``command`` held since the last call) up to ``t``;
+        a non-finite result is restarted (module docstring).
+
+        Raises
+        ------
+        EstimatorError
+            If the estimate has not been finite for :data:`MAX_CONSECUTIVE_RESETS` + 1
+            sampling instants in a row, restarts included.
+        """
+        readings = sorted(self._pending, key=lambda m: m.t)
+        self._pending = []
+        self._process(readings, t, command)
+        if not self._finite():
+            self._failures += 1
+            if self._failures > MAX_CONSECUTIVE_RESETS:
+                raise EstimatorError(
+                    f"the estimate stayed non-finite at {self._failures} sampling instants in"
+                    f" a row (t = {t:g} s), restarts included: the estimator cannot recover"
+                )
+            self.resets += 1
+            t_good = self._good[0]
+            logger.warning(
+                "estimator: non-finite estimate at t = %g s; restarted from its last finite"
+                " estimate (t = %g s) with the prior covariance (estimator_resets = %d)",
+                t,
+                t_good,
+                self.resets,
+            )
+            self._restart(t_good)
+            self._process(readings, t, command)
+            if not self._finite():  # without this period's readings
+                self._restart(t)
         est = self.estimator
-        for m in sorted(self._pending, key=lambda m: m.t):
+        if self._finite():
+            self._failures = 0
+            self._good = (float(t), est.z.copy(), est.state.copy())
+        return Estimate(est.state, est.disturbance, est.z, est.std, est.covariance)
+
+    def _process(self, readings: list[Measurement], t: float, command: np.ndarray) -> None:
+        est = self.estimator
+        for m in readings:
             est.predict(m.t, command)
             est.update(m)
-        self._pending = []
         est.predict(t, command)
-        return Estimate(est.state, est.disturbance, est.z, est.std, est.covariance)
+
+    def _finite(self) -> bool:
+        est = self.estimator
+        parts = [est.state, est.z]
+        if est.disturbance is not None:
+            parts.append(est.disturbance)
+        if est.covariance is not None:
+            parts.append(est.covariance)
+        return all(bool(np.all(np.isfinite(p))) for p in parts)
+
+    def _restart(self, t: float) -> None:
+        """Re-initialise at ``t`` from the last finite estimate, prior covariance."""
+        restart = getattr(self.estimator, "restart", None)
+        if callable(restart):
+            restart(t, self._good[1])
+        else:  # an estimator without restart: started afresh from the last finite state
+            self.estimator.reset(t, self._good[2])
 
     def summary(self) -> dict[str, int]:
         """Run-level counts: readings used, rejected by the gate, taken after
-        ``max_rejections`` rejections in a row, outliers injected."""
+        ``max_rejections`` rejections in a row, outliers injected, restarts after a
+        non-finite estimate."""
         return {
             "estimator_updates": int(getattr(self.estimator, "updates", 0)),
             "estimator_rejected": int(getattr(self.estimator, "rejected", 0)),
             "estimator_forced": int(getattr(self.estimator, "forced", 0)),
+            "estimator_resets": self.resets,
             "sensor_outliers": int(self.sensors.outliers),
         }
 
 
-__all__ = ["Estimate", "LatestReadings", "SensorFeedback", "StateEstimator"]
+__all__ = [
+    "MAX_CONSECUTIVE_RESETS",
+    "Estimate",
+    "EstimatorError",
+    "LatestReadings",
+    "SensorFeedback",
+    "StateEstimator",
+]
