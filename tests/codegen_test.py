@@ -155,7 +155,9 @@ def test_offset_free_in_c_applies_the_python_thrusts() -> None:
     sc = load_scenario("case1-current-ekf").model_copy(update={"duration": 10.0})
     cfg = sc.controller
     assert isinstance(cfg, LMPCConfig) and cfg.offset_free
-    sc = sc.model_copy(update={"controller": cfg.model_copy(update={"deadline": 60.0})})
+    # rti-c refuses the integral action (the generated C has none): both without it
+    update = {"deadline": 60.0, "integral_time": None}
+    sc = sc.model_copy(update={"controller": cfg.model_copy(update=update)})
     py, _ = estimated_loop(with_solver(sc, "rti"))
     c, ctrl = estimated_loop(with_solver(sc, "rti-c"))
     assert isinstance(ctrl, CompiledLMPC) and ctrl.offset_free

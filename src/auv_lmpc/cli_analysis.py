@@ -179,6 +179,13 @@ def consistency(
          f"{summary['fallbacks_total']} / {summary['limit_violations_total']}"),
     ):  # fmt: skip
         table.add_row(name, value)
+    if "mean_estimated_error_window_mean" in summary:
+        table.add_row(
+            "|mean estimated error| (last 20 s): mean / median / max; runs <= 1 mm",
+            " / ".join(f"{1e3 * summary[f'mean_estimated_error_window_{k}']:.2f}"
+                       for k in ("mean", "median", "max"))
+            + f" mm; {100 * summary['mean_estimated_error_window_fraction_le_1mm']:.0f} %",
+        )  # fmt: skip
     for block, fig in summary["blocks"].items():
         table.add_row(
             f"  {block} ({fig['dof']} dof): average NEES, inside / above / below",

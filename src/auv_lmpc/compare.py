@@ -13,7 +13,8 @@ On a scenario with ``[sensors]`` a controller name may carry modifiers:
 ``KIND+offset-free`` (``controller.offset_free = true``: predict and compensate with the
 estimated disturbance) and ``KIND+no-estimator`` (no ``[estimator]``: the controller sees
 the latest reading of each component). Without a modifier the controller uses the
-scenario's estimator and is not offset-free.
+scenario's estimator and is not offset-free (nor has the offset-free mode's integral
+action, ``controller.integral_time``).
 
 The folder holds one subfolder per controller (the ``auv-lmpc run`` layout:
 ``trajectory.csv``, ``metrics.json``, ``scenario.toml``, figures), the overlaid figures
@@ -193,6 +194,8 @@ def controller_variant(scenario: Scenario, name: str) -> Scenario:
         )
     if "offset_free" in target.model_fields:
         data["offset_free"] = OFFSET_FREE in modifiers
+        if not data["offset_free"]:  # the integral action is part of the offset-free mode
+            data.pop("integral_time", None)
     elif OFFSET_FREE in modifiers:
         raise ComparisonError(f"--controllers: {kind!r} has no offset-free mode")
     if OFFSET_FREE in modifiers and NO_ESTIMATOR in modifiers:

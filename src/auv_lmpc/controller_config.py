@@ -19,7 +19,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Annotated, Any, Literal, cast, get_args
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
 from auv_lmpc.controllers.backstepping import BacksteppingController
@@ -27,7 +27,11 @@ from auv_lmpc.controllers.base import Controller
 from auv_lmpc.controllers.cascade import CascadeController, VelocityController, VelocityGains
 from auv_lmpc.controllers.kinematic_lmpc import KinematicLMPC
 from auv_lmpc.controllers.lmpc import DynamicLMPC
-from auv_lmpc.controllers.lmpc_base import LMPCProblem, check_candidate_tube
+from auv_lmpc.controllers.lmpc_base import (
+    LMPCProblem,
+    check_candidate_tube,
+    check_integral_time,
+)
 from auv_lmpc.controllers.los import LOSGains, LOSGuidance
 from auv_lmpc.controllers.ocp import OCPWeights
 from auv_lmpc.controllers.pid import PIDController, PIDGains
@@ -211,6 +215,40 @@ class LMPCConfig(BaseModel):
         ),
     )
 
+    integral_time: PositiveFloat | None = Field(
+        default=None,
+        description=(
+            "s: integral action on the estimated position error, part of the offset-free"
+            " mode (needs offset_free = true): the controller tracks the reference shifted by"
+            " -(integral of p_hat - p_ref)/integral_time (docs/estimation.md); at least 5"
+            " sampling periods; default: none"
+        ),
+    )
+    integral_band: PositiveFloat = Field(
+        default=0.05,
+        description=(
+            "m: the integral action integrates only while |p_hat - p_ref| is within it (not"
+            " in the approach to the reference) and its shift never leaves it"
+        ),
+    )
+
+    @field_validator("integral_time")
+    @classmethod
+    def _integral_slower_than_the_loop(cls, v: float | None, info: ValidationInfo) -> float | None:
+        delta = info.data.get("sampling_period")
+        if v is not None and delta is not None:
+            check_integral_time(v, delta)
+        return v
+
+    @model_validator(mode="after")
+    def _integral_is_offset_free(self) -> LMPCConfig:
+        if self.integral_time is not None and not self.offset_free:
+            raise ValueError(
+                "integral_time: the integral action is part of the offset-free mode; set"
+                " offset_free = true, or remove integral_time"
+            )
+        return self
+
     @field_validator("candidate_tube")
     @classmethod
     def _tube_within_rate(cls, v: float | None, info: ValidationInfo) -> float | None:
@@ -283,6 +321,8 @@ class LMPCConfig(BaseModel):
             name=self.kind,
             offset_free=self.offset_free,
             candidate_tube=self.candidate_tube,
+            integral_time=self.integral_time,
+            integral_band=self.integral_band,
         )
 
     def resolved_rk4_substeps(self, params: VehicleParams) -> int:

@@ -99,9 +99,12 @@ METRIC_UNITS: dict[str, str] = {
     "estimator_updates": "count",
     "estimator_rejected": "count",
     "estimator_forced": "count",
+    "estimator_resets": "count",
     "disturbance_held": "steps",
     "state_held": "steps",
     "sensor_outliers": "count",
+    "integral_max_shift": "m",
+    "integral_paused_steps": "steps",
 }
 """Units of the keys with fixed names (the patterned ones: :func:`metric_unit`)."""
 

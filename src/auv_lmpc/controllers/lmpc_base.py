@@ -43,7 +43,7 @@ IPOPT in :class:`~auv_lmpc.controllers.lmpc.DynamicLMPC`, real-time iterations a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -69,6 +69,7 @@ from auv_lmpc.controllers.guard import (
     log_fallback,
 )
 from auv_lmpc.controllers.guard import deadline_clock as _deadline_clock
+from auv_lmpc.controllers.integral import MIN_INTEGRAL_PERIODS, PositionIntegral
 from auv_lmpc.controllers.ocp import N_DISTURBANCE, NX, OCPWeights, TrackingOCP
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference, ReferenceSample
@@ -101,6 +102,8 @@ class StepProblem:
     x_ref : the reference state over the horizon ``(N + 1, 6)``
     V_next_aux : predicted ``V(t_{k+1}, F(x_k, T_h))``, the bound of the sampled row
     row_scale : ``|d V_next / d T|`` at ``T_h`` (converts the sampled row to N)
+    position_shift : the integral action's shift ``s`` (m) added to the measured position
+        (``state`` includes it; :mod:`auv_lmpc.controllers.integral`), ``None`` without it
     """
 
     state: np.ndarray
@@ -114,6 +117,7 @@ class StepProblem:
     x_ref: np.ndarray | None = None
     V_next_aux: float = float("nan")
     row_scale: float = 0.0
+    position_shift: np.ndarray | None = None
 
 
 REFERENCE_CHUNK = 512
@@ -245,6 +249,10 @@ class LMPCProblem:
         :meth:`LMPCBase.set_disturbance`)
     candidate_tube : ``c_T`` (N): keep the first move within ``c_T`` of the candidate
         ``T_h`` per thruster (``docs/theory.md`` §7.5); ``None`` (default): no such bound
+    integral_time : ``T_i`` (s) of the integral action on the estimated position error
+        (:mod:`auv_lmpc.controllers.integral`); ``None`` (default): none
+    integral_band : (m) the integrator runs only while the estimated position error is
+        within it, and its shift never leaves it
     """
 
     params: VehicleParams
@@ -260,6 +268,8 @@ class LMPCProblem:
     name: str = "lmpc"
     offset_free: bool = False
     candidate_tube: float | None = None
+    integral_time: float | None = None
+    integral_band: float = 0.05
 
     def __post_init__(self) -> None:
         if self.contraction_form not in CONTRACTION_FORMS:
@@ -269,6 +279,8 @@ class LMPCProblem:
             )
         if self.candidate_tube is not None:
             check_candidate_tube(self.candidate_tube, float(np.min(self.limits.step)))
+        if self.integral_time is not None:
+            check_integral_time(self.integral_time, self.sampling_period)
 
 
 def check_candidate_tube(value: float, delta_T: float, field: str = "candidate_tube") -> None:
@@ -296,6 +308,32 @@ def check_candidate_tube(value: float, delta_T: float, field: str = "candidate_t
             f"{field} = {value:g} N exceeds the per-sample rate limit Delta T = {delta_T:g} N"
             f" (thrust_rate_max * sampling_period); choose a value in (0, {delta_T:g}]"
             " or remove it"
+        )
+
+
+def check_integral_time(value: float, sampling_period: float, field: str = "integral_time") -> None:
+    """Refuse an integral time that is not a finite number of at least
+    :data:`~auv_lmpc.controllers.integral.MIN_INTEGRAL_PERIODS` sampling periods.
+
+    Raises
+    ------
+    ValueError
+        Naming ``field``, the value and the accepted range.
+
+    Examples
+    --------
+    >>> check_integral_time(2.0, 0.2)
+    >>> check_integral_time(0.4, 0.2)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: integral_time = 0.4 s: ... give at least 5 sampling periods (1 s), ...
+    """
+    low = MIN_INTEGRAL_PERIODS * sampling_period
+    if not (math.isfinite(value) and value >= low - 1e-12):
+        raise ValueError(
+            f"{field} = {value:g} s: the integrator must be slower than the LMPC's answer to a"
+            f" correction; give at least {MIN_INTEGRAL_PERIODS} sampling periods ({low:g} s),"
+            " or leave it unset for no integral action"
         )
 
 
@@ -405,6 +443,16 @@ class LMPCBase:
         self._T_prev = np.zeros(params.n_thrusters)
         self._last: tuple[StepProblem, np.ndarray | None, StepStatus] | None = None
         self._last_prediction: Prediction | None = None
+        self.integral = (
+            None
+            if problem.integral_time is None
+            else PositionIntegral(
+                problem.reference,
+                problem.integral_time,
+                problem.integral_band,
+                problem.sampling_period,
+            )
+        )
 
     # ------------------------------------------------------------------ interface
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
@@ -413,7 +461,14 @@ class LMPCBase:
         self._T_prev = np.asarray(command0, dtype=float).copy()
         self.last_prediction = None
         self._disturbance = np.zeros(N_DISTURBANCE)
+        if self.integral is not None:
+            self.integral.reset()
         self._forget()
+
+    def run_summary(self) -> dict[str, int | float | bool]:
+        """Run-level record: with ``integral_time``, the integral action's largest shift
+        (m) and the steps it held outside its band."""
+        return {} if self.integral is None else dict(self.integral.summary())
 
     @property
     def last_prediction(self) -> Prediction | None:
@@ -446,8 +501,13 @@ class LMPCBase:
         return self._disturbance.copy() if self.offset_free else None
 
     def step(self, t: float, state: np.ndarray) -> ControlStep:
-        """Solve the LMPC at ``(t, state)`` and return the thrust to hold."""
-        problem = self.prepare(t, state)
+        """Solve the LMPC at ``(t, state)`` and return the thrust to hold (with
+        ``integral_time``, at the state shifted by the integral action)."""
+        if self.integral is None:
+            problem = self.prepare(t, state)
+        else:
+            problem = self.prepare(t, self.integral.shifted(t, state))
+            problem = replace(problem, position_shift=self.integral.shift.copy())
         outcome, compute_time, solve_time = guarded_solve(
             lambda: self._solve(problem),
             n_w=self.ocp.n_w,
@@ -558,11 +618,16 @@ class LMPCBase:
         if not np.all(np.isfinite(w)):
             return None
         X, U = self.ocp.unpack(w)
+        x_ref = problem.x_ref.copy()
+        if problem.position_shift is not None:  # back to the measured position's frame
+            X = X.copy()
+            X[:, :2] -= problem.position_shift
+            x_ref[:, :2] -= problem.position_shift
         return Prediction(
             time=problem.ref.t.copy(),
             states=X,
             inputs=U,
-            reference=problem.x_ref.copy(),
+            reference=x_ref,
             accepted=status is StepStatus.OPTIMAL,
         )
 

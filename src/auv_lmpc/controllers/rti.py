@@ -129,8 +129,9 @@ class RealTimeLMPC(LMPCBase):
     exact_sampled_row = False
 
     def run_summary(self) -> dict[str, int | float | bool]:
-        """Run-level record: whether the QP data ran compiled (``qp.compile``)."""
-        return {"qp_data_compiled": self.qp_data_compiled}
+        """Run-level record: whether the QP data ran compiled (``qp.compile``), and the
+        integral action's (:meth:`LMPCBase.run_summary`)."""
+        return {**super().run_summary(), "qp_data_compiled": self.qp_data_compiled}
 
     def _solve(self, problem: StepProblem) -> SolveOutcome:
         """One QP at the shifted previous solution (``"rti"``), or QPs to convergence

@@ -169,8 +169,9 @@ class ConsistencyResult:
 
     def _window_figures(self) -> dict[str, float]:
         """The realistic-sensor targets over the runs: the mean estimated error over the
-        last window of each run, its average norm, and the bias common to all runs (the
-        norm of its average vector, which the run-to-run noise does not inflate)."""
+        last window of each run, its average norm (and median, largest, fraction of the
+        runs within the 1 mm target), and the bias common to all runs (the norm of its
+        average vector, which the run-to-run noise does not inflate)."""
         keys = ("mean_estimated_error_window_x", "mean_estimated_error_window_y")
         if not all(k in m for m in self.metrics for k in keys):
             return {}
@@ -179,8 +180,12 @@ class ConsistencyResult:
             m["rms_error_window"] / (1.2 * m["estimate_rmse_position_window"] + 1e-3)
             for m in self.metrics
         ]
+        per_run = np.linalg.norm(vec, axis=1)
         return {
-            "mean_estimated_error_window_mean": float(np.linalg.norm(vec, axis=1).mean()),
+            "mean_estimated_error_window_mean": float(per_run.mean()),
+            "mean_estimated_error_window_median": float(np.median(per_run)),
+            "mean_estimated_error_window_max": float(per_run.max()),
+            "mean_estimated_error_window_fraction_le_1mm": float(np.mean(per_run <= 1e-3)),
             "mean_estimated_error_window_bias": float(np.linalg.norm(vec.mean(axis=0))),
             "rms_error_window_mean": float(np.mean([m["rms_error_window"] for m in self.metrics])),
             "rms_error_over_1p2_estimate_rmse_plus_1mm_max": float(np.max(ratio)),
