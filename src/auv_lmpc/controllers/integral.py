@@ -6,11 +6,12 @@ answer to the estimator's own corrections: at each position fix the EKF moves ``
 by ``K`` times the innovation (about 10 mm per axis in the ``-ekf`` scenarios), and ``e``
 carries each jump until the controller has answered it. The window mean of ``e`` is then
 the sum of the jumps times the area of that answer (about 1.9 samples, measured;
-``docs/estimation.md``), a random walk that a proportional answer, however fast, does
-not remove: a vehicle whose thrust sets its acceleration needs at least 1.5 samples to
-undo a jump under a zero-order hold (deadbeat). An integrator on ``e`` gives the loop a
-zero gain at zero frequency from a correction to the estimated error: it answers the
-area of each correction with an opposite one, spread over ``integral_time``::
+``docs/estimation.md``), a random walk in the corrections: a vehicle whose thrust sets
+its acceleration cannot undo a jump in less than 1.5 samples under a zero-order hold
+without overshooting it (the two-step deadbeat answer). An integrator on ``e`` gives the
+loop a zero gain at zero frequency from a correction to the estimated error: it pays the
+area of each correction back with an opposite one, a slow overshoot spread over
+``integral_time``::
 
     s_k     = clamp(xi_k / T_i, |s_k| <= band)
     the controller acts on [p_hat_k + s_k, psi_k, nu_k]
