@@ -19,7 +19,10 @@ reference), and records every correction the EKF makes to the position at a fix
 
 Run: ``python scripts/mean_estimated_error.py case1-current-ekf [SEEDS]`` (and
 ``case2-mismatch-ekf``); 20 seeds take about 3 minutes on an idle machine. ``--json FILE``
-also writes every seed's figures.
+also writes every seed's figures; ``--set KEY=VALUE`` (repeatable) changes the scenario as
+``auv-lmpc run --set`` does, e.g. ``--set 'controller.R=[1e-4,1e-4,1e-4,1e-4]'``;
+``--variants no-integral,backstepping`` runs only those (names: ``as-given``,
+``no-integral``, ``backstepping``; the ratio of Σ|ΔT| needs ``backstepping``).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from auv_lmpc.cli_common import parse_overrides
 from auv_lmpc.compare import controller_variant
 from auv_lmpc.estimation.feedback import StateEstimator
 from auv_lmpc.estimation.metrics import estimation_metrics
@@ -121,23 +125,25 @@ def one_run(scenario: Scenario) -> dict[str, Any]:
 def variants(scenario: Scenario) -> dict[str, Scenario]:
     """The scenario as given, without its integral action, and the backstepping law."""
     ctrl = scenario.controller
-    out = {"as given": scenario}
+    out = {"as-given": scenario}
     if getattr(ctrl, "integral_time", None) is not None:
         plain = ctrl.model_copy(update={"integral_time": None})
-        out["no integral action"] = scenario.model_copy(update={"controller": plain})
+        out["no-integral"] = scenario.model_copy(update={"controller": plain})
     out["backstepping"] = controller_variant(scenario, "backstepping")  # the compare row
     return out
 
 
-def summarise(rows: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[str, Any]:
-    """The figures printed for one variant (``base``: the backstepping runs)."""
+def summarise(rows: list[dict[str, Any]], base: list[dict[str, Any]] | None) -> dict[str, Any]:
+    """The figures printed for one variant (``base``: the backstepping runs, if run)."""
     metric = np.array([r["metric_mm"] for r in rows])
     se = np.array([r["sum_error"] for r in rows]).ravel()
     sd = np.array([r["sum_corrections"] for r in rows]).ravel()
     n = np.array([r["samples"] for r in rows], dtype=float)
     oracle = np.linalg.norm(np.array([r["sum_corrections"] for r in rows]), axis=1) / n * 1e3
     tv = np.array([r["total_input_variation"] for r in rows])
-    ratio = tv / np.array([b["total_input_variation"] for b in base])
+    ratio = (
+        tv / np.array([b["total_input_variation"] for b in base]) if base else np.full(1, np.nan)
+    )
     seed11 = metric[11] if len(metric) > 11 else float("nan")
     return {
         "metric_mean_mm": float(metric.mean()),
@@ -160,28 +166,41 @@ def summarise(rows: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[st
 
 
 def main(argv: list[str]) -> None:
-    json_path = None
-    if "--json" in argv:
-        i = argv.index("--json")
-        json_path = argv[i + 1]
-        argv = argv[:i] + argv[i + 2 :]
+    options: dict[str, list[str]] = {"--json": [], "--set": [], "--variants": []}
+    rest: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in options:
+            options[arg].append(next(it))
+        else:
+            rest.append(arg)
+    argv = rest
+    json_path = options["--json"][-1] if options["--json"] else None
     name = argv[0] if argv else "case1-current-ekf"
     seeds = int(argv[1]) if len(argv) > 1 else 20
     scenario = load_scenario(name)
+    changes = parse_overrides(options["--set"])
+    if changes:
+        scenario = scenario.replace(**changes)
     if scenario.sensors is None:
         raise SystemExit(f"{name}: needs [sensors] and an [estimator]")
+    chosen = [v for item in options["--variants"] for v in item.split(",")]
     runs: dict[str, list[dict[str, Any]]] = {}
     for label, variant in variants(scenario).items():
+        if chosen and label not in chosen:
+            continue
         sensors = variant.sensors
         assert sensors is not None
         runs[label] = [
             one_run(variant.model_copy(update={"sensors": sensors.model_copy(update={"seed": s})}))
             for s in range(seeds)
         ]
+    base = runs.get("backstepping")
     out = {
         "scenario": name,
+        "set": options["--set"],
         "seeds": seeds,
-        **{k: summarise(v, runs["backstepping"]) for k, v in runs.items()},
+        **{k: summarise(v, base) for k, v in runs.items()},
     }
     print(json.dumps(out, indent=1))
     if json_path is not None:

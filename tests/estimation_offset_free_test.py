@@ -106,10 +106,7 @@ def test_exact_and_sqp_modes_agree_with_a_disturbance(form: str) -> None:
 def test_offset_free_removes_the_current_offset() -> None:
     runs = {}
     for of in (False, True):
-        # the integral action is part of the offset-free mode (compare's "lmpc" row too)
-        data = _ideal(
-            "case1-current-ekf", offset_free=of, **({} if of else {"integral_time": None})
-        )
+        data = _ideal("case1-current-ekf", offset_free=of)
         data["duration"] = 16.0
         runs[of] = run_scenario(Scenario.model_validate(data)).metrics
     off, on = runs[False], runs[True]

@@ -4,6 +4,8 @@ settings' checks, and the window mean it removes in the closed loop."""
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 from pydantic import ValidationError
@@ -71,15 +73,18 @@ def test_the_integrator_holds_outside_its_band_and_clamps_its_shift() -> None:
     assert pi.max_shift == 0.0 and pi.shifted(0.0, near)[0] == near[0]
 
 
-def test_integral_settings_are_checked() -> None:
+def test_integral_settings_are_checked(caplog: pytest.LogCaptureFixture) -> None:
     sc = load_scenario("case1-current-ekf")
     data = sc.controller.model_dump()
     with pytest.raises(ValidationError, match="integral_time = 0.4 s: .* at least 5 sampling"):
         LMPCConfig.model_validate({**data, "integral_time": 0.4})
-    with pytest.raises(ValidationError, match="part of the offset-free mode; set offset_free"):
-        LMPCConfig.model_validate({**data, "offset_free": False})
     with pytest.raises(ValidationError, match="integral_band"):
         LMPCConfig.model_validate({**data, "integral_band": -1.0})
+    # without the offset-free mode it has no effect, and says so
+    plain = LMPCConfig.model_validate({**data, "offset_free": False})
+    with caplog.at_level(logging.WARNING, logger="auv_lmpc"):
+        ctrl = plain.build(sc.vehicle_params, sc.build_reference())
+    assert ctrl.integral is None and "has no effect without offset_free" in caplog.text
     with pytest.raises(CodegenError, match="controller.integral_time = 2.0: the generated C"):
         check_config(sc.controller.model_copy(update={"solver": "rti-c"}))
     # compare: the integral action goes with the offset-free mode, never without it

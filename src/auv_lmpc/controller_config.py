@@ -16,10 +16,11 @@ Examples
 
 from __future__ import annotations
 
+import logging
 from typing import TYPE_CHECKING, Annotated, Any, Literal, cast, get_args
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
 from auv_lmpc.controllers.backstepping import BacksteppingController
@@ -50,6 +51,8 @@ from auv_lmpc.scenario_bounds import (
 from auv_lmpc.step_size import check_rk4_substeps, rk4_substeps_for
 from auv_lmpc.tuning import scaled_backstepping_gains, scaled_pid_gains
 from auv_lmpc.vehicle import VehicleParams
+
+logger = logging.getLogger(__name__)
 
 _STRICT = ConfigDict(frozen=True, extra="forbid")
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -219,9 +222,9 @@ class LMPCConfig(BaseModel):
         default=None,
         description=(
             "s: integral action on the estimated position error, part of the offset-free"
-            " mode (needs offset_free = true): the controller tracks the reference shifted by"
-            " -(integral of p_hat - p_ref)/integral_time (docs/estimation.md); at least 5"
-            " sampling periods; default: none"
+            " mode (no effect, with a warning, without offset_free = true): the controller"
+            " tracks the reference shifted by -(integral of p_hat - p_ref)/integral_time"
+            " (docs/estimation.md); at least 5 sampling periods; default: none"
         ),
     )
     integral_band: PositiveFloat = Field(
@@ -239,15 +242,6 @@ class LMPCConfig(BaseModel):
         if v is not None and delta is not None:
             check_integral_time(v, delta)
         return v
-
-    @model_validator(mode="after")
-    def _integral_is_offset_free(self) -> LMPCConfig:
-        if self.integral_time is not None and not self.offset_free:
-            raise ValueError(
-                "integral_time: the integral action is part of the offset-free mode; set"
-                " offset_free = true, or remove integral_time"
-            )
-        return self
 
     @field_validator("candidate_tube")
     @classmethod
@@ -301,11 +295,18 @@ class LMPCConfig(BaseModel):
         return preset
 
     def problem(self, params: VehicleParams, reference: Reference) -> LMPCProblem:
-        """The tracking problem these settings describe (independent of the solver)."""
+        """The tracking problem these settings describe (independent of the solver); an
+        ``integral_time`` without ``offset_free`` is left out, with a warning."""
         if len(self.R) != params.n_thrusters:
             raise ScenarioError(
                 f"controller.R: needs {params.n_thrusters} entries (one per thruster of "
                 f"vehicle {params.name!r}), got {len(self.R)}"
+            )
+        if self.integral_time is not None and not self.offset_free:
+            logger.warning(
+                "controller.integral_time = %g s has no effect without offset_free = true (the"
+                " integral action is part of the offset-free mode): no integral action",
+                self.integral_time,
             )
         return LMPCProblem(
             params=params,
@@ -321,7 +322,7 @@ class LMPCConfig(BaseModel):
             name=self.kind,
             offset_free=self.offset_free,
             candidate_tube=self.candidate_tube,
-            integral_time=self.integral_time,
+            integral_time=self.integral_time if self.offset_free else None,
             integral_band=self.integral_band,
         )
 
