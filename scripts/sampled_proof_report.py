@@ -31,9 +31,10 @@ from auv_lmpc.step_size import rk4_substeps_for
 LEVELS = {"case1-sampled": 25.24, "case2-sampled": 20.85}
 """Proven attainable levels (docs/theory.md §7.4) on which the statements are made."""
 SETTINGS = ProofSettings(
-    rate_boxes=60_000, rate_seconds=8.0, error_boxes=200_000, error_seconds=4.0
+    rate_boxes=60_000, rate_seconds=300.0, error_boxes=60_000, error_seconds=300.0
 )
-"""Effort: each ``F0`` / ``mu`` bound up to 60,000 boxes or 8 s, each ``eps_F`` bound 4 s."""
+"""Effort: each ``F0`` / ``mu`` bound and each ``eps_F`` bound up to 60,000 boxes (the time caps
+only guard against a stalled machine, so the numbers do not depend on the machine's load)."""
 
 
 def report(name: str) -> dict[str, Any]:

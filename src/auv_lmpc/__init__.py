@@ -50,6 +50,7 @@ from auv_lmpc.plant import integrate_hold
 from auv_lmpc.rate_tube import TubeSettings, tube_certificate
 from auv_lmpc.roa_certificate import CertifiedLevel
 from auv_lmpc.run_result import RunResult, load_run, run
+from auv_lmpc.sampled_proof import ProofSettings, prove_sampled
 from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from auv_lmpc.simulation import SimulationResult, simulate
 from auv_lmpc.vehicle import VehicleParams, load_vehicle
@@ -75,6 +76,7 @@ __all__ = [
     "Controller",
     "InputLimits",
     "Prediction",
+    "ProofSettings",
     "RunResult",
     "Scenario",
     "ScenarioError",
@@ -87,6 +89,7 @@ __all__ = [
     "load_run",
     "load_scenario",
     "load_vehicle",
+    "prove_sampled",
     "run",
     "scenario_level_sets",
     "simulate",
