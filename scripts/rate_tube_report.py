@@ -8,10 +8,13 @@ shorter ones), then the closed loop with ``candidate_tube`` on against off
     python scripts/rate_tube_report.py                  # all four cases, tube 50 N
     python scripts/rate_tube_report.py case1 --tube 20  # one case, another tube
     python scripts/rate_tube_report.py --json out.json  # also write everything as JSON
+    python scripts/rate_tube_report.py --roa runs/evidence/roa-{name}/roa.json
 
-The certified levels are the ones of the §7.4 table (``auv-lmpc roa NAME --samples 0
---certificate-boxes 12000 --certificate-seconds 3600``), given here so that the report
-takes minutes, not an hour.
+The certified level of each case is never typed in: it is read from the ``roa.json`` (or
+``certify.json``) given with ``--roa`` -- for the tables of docs/theory.md that of
+``auv-lmpc roa NAME --samples 0 --certificate-boxes 12000 --certificate-seconds 3600`` --
+or computed here at ``--certificate-boxes`` (default 12,000, the same level;
+``scripts/_levels.py``; that adds 2.5-12 min per case under load).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from _levels import add_level_options, certified_level
 
 from auv_lmpc.guarantees import decay_rate
 from auv_lmpc.level_sets import scenario_level_sets
@@ -28,24 +32,28 @@ from auv_lmpc.rate_tube import TubeSettings, count_tube_steps, tube_certificate
 from auv_lmpc.runner import run_scenario
 from auv_lmpc.scenario import load_scenario
 
-RHO_CERT = {"case1": 0.1937, "case2": 0.2341, "case1-sampled": 25.24, "case2-sampled": 20.85}
-"""The certified levels of docs/theory.md §7.4."""
+CASES = ("case1", "case2", "case1-sampled", "case2-sampled")
+"""The four seed cases of docs/theory.md §7.5."""
 
 
-def report(name: str, tube: float, modes: list[str], boxes: int, seconds: float) -> dict:
+def report(
+    name: str, level: dict, tube: float, modes: list[str], boxes: int, seconds: float
+) -> dict:
     sc = load_scenario(name)
+    rho_cert = float(level["rho_cert"])
     cfg = sc.controller
     _, sets = scenario_level_sets(sc, "the rate part is checked")
     theorem = tube_certificate(
         sets,
-        rho_top=RHO_CERT[name],
+        rho_top=rho_cert,
         delta=cfg.sampling_period,
         rate_max=cfg.thrust_rate_max,
         gamma=decay_rate(sets.params, sets.law.gains),
         t_end=sc.duration,
         settings=TubeSettings(full_boxes=boxes, full_seconds=seconds),
     )
-    print(f"\n{name}: weights {np.round(theorem['weights'], 3).tolist()}")
+    print(f"\n{name}: rho_cert {rho_cert:.4g} ({level['source']})")
+    print(f"{name}: weights {np.round(theorem['weights'], 3).tolist()}")
     print(
         "  delta(s) dT(N)  rho      W(N)   rho_bar   F0(N/s)    F1(1/s)  mu(1/s)"
         "  m(0)(N)   c_max(N) c_pts(N)  status        T* in box"
@@ -67,7 +75,7 @@ def report(name: str, tube: float, modes: list[str], boxes: int, seconds: float)
         for c in (None, tube):
             update = {"solver": mode, "candidate_tube": c}
             run = run_scenario(sc.model_copy(update={"controller": cfg.model_copy(update=update)}))
-            counts = count_tube_steps(run.result, sets, rho=RHO_CERT[name], step_limit=step)
+            counts = count_tube_steps(run.result, sets, rho=rho_cert, step_limit=step)
             m = run.metrics
             key = f"{mode}/tube={c}"
             loops[key] = {
@@ -88,12 +96,14 @@ def report(name: str, tube: float, modes: list[str], boxes: int, seconds: float)
                 f" {counts.get('max_thrust_to_T_star_after_entry_N', float('nan')):.1f} N,"
                 f" max T* move {counts.get('max_T_star_move_after_entry_N', float('nan')):.1f} N"
             )
-    return {"theorem": theorem, "closed_loop": loops}
+    return {"rho_certified": rho_cert, "level_source": level["source"], "theorem": theorem,
+            "closed_loop": loops}  # fmt: skip
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("cases", nargs="*", default=list(RHO_CERT))
+    parser.add_argument("cases", nargs="*", default=list(CASES))
+    add_level_options(parser)
     parser.add_argument("--tube", type=float, default=50.0, help="candidate_tube (N) of the runs")
     parser.add_argument("--modes", default="ipopt,rti", help="solver modes of the runs")
     parser.add_argument("--boxes", type=int, default=20_000, help="boxes per bound")
@@ -101,7 +111,10 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     modes = [m for m in args.modes.split(",") if m]
-    out = {c: report(c, args.tube, modes, args.boxes, args.seconds) for c in args.cases}
+    out = {
+        c: report(c, certified_level(c, args), args.tube, modes, args.boxes, args.seconds)
+        for c in args.cases
+    }
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=1, default=float))
 

@@ -88,6 +88,14 @@ def test_certificate_gains_make_the_sampled_statement_non_vacuous() -> None:
     assert certified["instantaneous_theorem_T5"]["holds_at_delta"] is False
     for name, loop in certified["closed_loop"].items():
         assert loop["rises"]["rises_above_bound_attained"] == 0
+        # every rise inside the level, whatever the bound: at least those above it
+        rises, every = loop["rises"], loop["rises_inside_level"]
+        assert every["attained"] + every["not_attained"] == (
+            rises["rises_above_bound_attained"]
+            + rises["rises_above_bound_not_attained"]
+            + rises["rises_below_bound"]
+        )
+        assert loop["mean_compute_time_ms"] > 0.0
         if name.endswith("/sampled"):  # [H1] covers what the closed loop realised (nan:
             # no step inside the level on this short run)
             assert not loop["rises"]["max_predictor_error"] > t5s["eps_predictor"]

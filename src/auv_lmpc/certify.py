@@ -271,7 +271,6 @@ def certify_scenario(
     ROAError
         If the scenario's controller is not the dynamic LMPC.
     """
-    from auv_lmpc.runner import run_scenario
 
     settings = settings or CertifySettings()
     config, sets = scenario_level_sets(scenario, "the stability statements are made")
@@ -369,23 +368,13 @@ def certify_scenario(
         for form in ("instantaneous", "sampled"):
             update = {"contraction": form, "solver": mode}
             sc = scenario.model_copy(update={"controller": config.model_copy(update=update)})
-            tic = time.perf_counter()
-            out = run_scenario(sc)
-            wall = time.perf_counter() - tic
-            r, m = out.result, out.metrics
+            out, loop = closed_loop(sc, rho, bound.V_no_rise)
+            r = out.result
             results[f"{mode}/{form}"] = out
             if disturbance is None:
                 disturbance = (disturbance_force(sc, r), disturbance_force(sc, r, rho))
             loops[f"{mode}/{form}"] = {
-                "iae_position_m_s": m.get("iae_position"),
-                "convergence_time_s": m.get("convergence_time_s"),
-                "fallback_count": m.get("fallback_count"),
-                "mean_solve_time_ms": float(np.nanmean(r.solve_time_s) * 1e3),
-                "wall_time_s": wall,
-                "steps_tau_h_not_attained": None
-                if r.saturated is None
-                else int(np.nansum(r.saturated)),
-                "rises": count_rises(r, rho, bound.V_no_rise).as_dict(),
+                **loop,
                 "rate_condition": None
                 if rate is None or certified is None
                 else count_rate_condition(r, sets, rate.D, certified.rho_cert, step_limit),
@@ -476,6 +465,39 @@ def certify_scenario(
     return report
 
 
+def closed_loop(scenario: Any, rho: float, V_no_rise: float) -> tuple[Any, dict[str, Any]]:
+    """Run ``scenario`` and summarise it as ``certify.json``'s ``closed_loop`` entries do:
+    ``(run, row)`` with IAE, convergence time, fallbacks, mean solve time (ms, wall), mean
+    compute time (ms of the controller thread's CPU time, steadier on a loaded machine), the
+    run's wall time, the steps with ``tau_h`` not attained and the rises of ``V``
+    (:func:`~auv_lmpc.guarantees.count_rises`) inside ``{V <= rho}`` against the level
+    ``V_no_rise`` (``rises``) and against 0 (``rises_inside_level``: every rise inside the
+    level, split by whether ``tau_h`` was attained at the step)."""
+    from auv_lmpc.runner import run_scenario
+
+    tic = time.perf_counter()
+    out = run_scenario(scenario)
+    wall = time.perf_counter() - tic
+    r, m = out.result, out.metrics
+    every = count_rises(r, rho, 0.0)
+    return out, {
+        "iae_position_m_s": m.get("iae_position"),
+        "convergence_time_s": m.get("convergence_time_s"),
+        "fallback_count": m.get("fallback_count"),
+        "mean_solve_time_ms": float(np.nanmean(r.solve_time_s) * 1e3),
+        "mean_compute_time_ms": None
+        if r.compute_time_s is None
+        else float(np.nanmean(r.compute_time_s) * 1e3),
+        "wall_time_s": wall,
+        "steps_tau_h_not_attained": None if r.saturated is None else int(np.nansum(r.saturated)),
+        "rises": count_rises(r, rho, V_no_rise).as_dict(),
+        "rises_inside_level": {
+            "attained": every.rises_above_bound_attained,
+            "not_attained": every.rises_above_bound_not_attained,
+        },
+    }
+
+
 def _tube_loops(
     scenario: Any,
     config: Any,
@@ -536,6 +558,7 @@ __all__ = [
     "DELTA_SEARCH_EFFORT",
     "CertifySettings",
     "certify_scenario",
+    "closed_loop",
     "delta_window",
     "statements_level",
 ]
