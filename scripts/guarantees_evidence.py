@@ -132,13 +132,19 @@ def _periods_T9(tube: dict[str, Any]) -> tuple[list[float], list[float]]:
     """Sampling periods at which [T9] closes (some row proven) and those tried."""
     rows = tube["theorem"]["rows"]
     tried = sorted({float(r["delta_s"]) for r in rows})
-    proven = sorted({float(r["delta_s"]) for r in rows if r["status"] == "proven"})
+    proven = sorted({float(r["delta_s"]) for r in rows if r["proven"]})
     return proven, tried
 
 
 def _loop(dir_: Path, case: str, mode: str) -> dict[str, Any] | None:
     path = dir_ / f"loops-{case}-{mode}.json"
     return _read(path) if path.exists() else None
+
+
+def _gains(case: str) -> str:
+    """The scenario's auxiliary gains preset, as the tables name it."""
+    name = load_scenario(case).controller.auxiliary_gains_name
+    return {"mpc4amvs": "MPC4AMVs", "certificate": "certificate"}.get(name, name)
 
 
 def _cost(lp: dict[str, Any]) -> str:
@@ -182,13 +188,13 @@ def evidence_table(dir_: Path, cases: list[str], modes: list[str]) -> str:
     )
     row(
         "magnitude part of [A3]",
-        ["proven on $\\Omega_{\\rho_{\\mathrm{cert}}}$, every $\\delta$" for _ in cases],
+        ["proven on $\\Omega_{\\rho_{\\mathrm{cert}}}$ (any $\\delta$)" for _ in cases],
     )
     row(
         "[T4] (contraction at every instant)",
         [
-            f"proven for $\\delta \\to 0$ only (rate $\\gamma$ = {_g(stats[c]['T5']['gamma_per_s'])}"
-            " 1/s), with the rate part of [A3]"
+            "proven for $\\delta \\to 0$ only, decay rate"
+            f" $\\gamma$ = {_g(stats[c]['T5']['gamma_per_s'], 2)} 1/s (with the rate part of [A3])"
             for c in cases
         ],
     )
@@ -196,26 +202,24 @@ def evidence_table(dir_: Path, cases: list[str], modes: list[str]) -> str:
     for c in cases:
         t5 = stats[c]["T5"]
         cells.append(
-            f"proven $\\delta \\le$ {_g(t5['largest_delta_proven_s'], 2)} s; estimated"
-            f" $\\le$ {_g(t5['largest_delta_sampled_L_s'], 2)} s; not established above"
+            f"proven: $\\delta \\le$ {t5['largest_delta_proven_s']:.1e} s; estimated:"
+            f" $\\le$ {t5['largest_delta_sampled_L_s']:.1e} s; not established above"
         )
     row("[T5] (seed's row (9f))", cells)
     cells = []
     for c in cases:
         s = stats[c]
         search = s.get("delta_search_T5s")
-        at = "holds" if s["T5s"]["invariant"] else "fails"
+        at = "estimated to hold" if s["T5s"]["invariant"] else "fails"
         if search is None:
             window = "range not searched"
         elif search["smallest_delta_holds_s"] is None:
-            window = "estimated for no $\\delta$ of the grid (1 ms–0.5 s)"
+            window = "estimated: no $\\delta$ of the grid (1 ms–0.5 s)"
         else:
             lo = search["smallest_delta_holds_s"]
             lo_s = f"≤ {_g(lo)}" if search["smallest_delta_fails_s"] is None else _g(lo)
-            window = (
-                f"estimated for $\\delta \\in$ [{lo_s}, {_g(search['largest_delta_holds_s'])}] s"
-            )
-        cells.append(f"proven for no $\\delta$ ([H1], [H2] estimated); {window}; at 0.2 s {at}")
+            window = f"estimated: $\\delta \\in$ [{lo_s}, {_g(search['largest_delta_holds_s'])}] s"
+        cells.append(f"proven: none ([H1], [H2] estimated); {window}; at 0.2 s: {at}")
     row("[T5s] (sampled row (9f$_s$))", cells)
     cells = []
     for c in cases:
@@ -224,13 +228,11 @@ def evidence_table(dir_: Path, cases: list[str], modes: list[str]) -> str:
             continue
         proven, tried = _periods_T9(tubes[c])
         if proven:
-            text = (
-                "proven at $\\delta$ = " + ", ".join(_g(d) for d in proven) + " s (on small levels)"
-            )
+            text = "proven: $\\delta$ = " + ", ".join(_g(d) for d in proven) + " s (small levels)"
         else:
-            text = "proven at no period tried"
+            text = "proven: no period tried"
         rest = [d for d in tried if d not in proven]
-        cells.append(f"{text}; not established at " + ", ".join(_g(d) for d in rest) + " s")
+        cells.append(f"{text}; not established: " + ", ".join(_g(d) for d in rest) + " s")
     row("rate part of [A3] ([T9], candidate tube)", cells)
     for form in FORMS:
         cells = []
@@ -251,8 +253,7 @@ def evidence_table(dir_: Path, cases: list[str], modes: list[str]) -> str:
                     parts.append(f"{mode} ({r['attained']} / {r['not_attained']})")
             cells.append(", ".join(parts) or "—")
         row(
-            f"rises of $V$ outside the no-rise level, $\\tau_h$ attained / not ({form} form;"
-            " in brackets: no bound exists, every rise inside $\\Omega_{\\rho_{\\mathrm{cert}}}$)",
+            f"rises of $V$ above the no-rise level, unclipped / clipped, {form} form",
             cells,
         )
     for key, label, digits in (
@@ -296,8 +297,8 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
         s, t5 = stats[c], stats[c]["T5"]
         out.append(
             f"| `{c}` | {_g(s['rho_certified'])} | {_g(t5['gamma_per_s'], 2)} |"
-            f" {t5['L_proven_W_per_s']:.3g} | {t5['largest_delta_proven_s']:.2g} s |"
-            f" {t5['L_sampled_W_per_s']:.3g} | {t5['largest_delta_sampled_L_s']:.2g} s |"
+            f" {t5['L_proven_W_per_s']:.3g} | {t5['largest_delta_proven_s']:.1e} s |"
+            f" {t5['L_sampled_W_per_s']:.3g} | {t5['largest_delta_sampled_L_s']:.1e} s |"
         )
     out += [
         "",
@@ -339,7 +340,7 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             f"| `{c}` | {_g(s['rho_certified'])} | {eps} | {_g(b['zoh_floor'] ** 2, 2)} |"
             f" {'yes' if inv else 'no'} |"
             + (
-                f" {_g(b['V_no_rise'])} ({_g(b['V_no_rise_random'], 2)}) | {_g(b['V_ultimate'])} |"
+                f" {_g(b['V_no_rise'])} ({_g(b['V_no_rise_random'])}) | {_g(b['V_ultimate'])} |"
                 f" {_g(b['decay_per_sample'])} |"
                 if inv
                 else " — | — | — |"
@@ -357,9 +358,9 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
         "",
         "[T5s] period range (§7.3, `certify.delta_window`):",
         "",
-        "| scenario | [T5] largest $\\delta$, proven (sampled $L$) | [T5s] holds for $\\delta$ in (s) |"
-        " fails at (s) |",
-        "|---|---|---|---|",
+        "| scenario | gains | [T5] largest $\\delta$, proven (sampled $L$) | [T5s] holds for $\\delta$"
+        " in (s) | fails at (s) |",
+        "|---|---|---|---|---|",
     ]
     for c in cases:
         s, t5, w = stats[c], stats[c]["T5"], stats[c].get("delta_search_T5s")
@@ -383,8 +384,8 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
                 or "—"
             )
         out.append(
-            f"| `{c}` | {t5['largest_delta_proven_s']:.2g} ({t5['largest_delta_sampled_L_s']:.2g}) |"
-            f" {holds} | {fails} |"
+            f"| `{c}` | {_gains(c)} | {t5['largest_delta_proven_s']:.1e}"
+            f" ({t5['largest_delta_sampled_L_s']:.1e}) | {holds} | {fails} |"
         )
     out += [
         "",
@@ -438,16 +439,16 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
         "",
         "Gains (§7.6, §9):",
         "",
-        "| scenario | $\\gamma$ (1/s) | $1/\\gamma$ (s) | $\\rho_{\\mathrm{cert}}$ (proof) | tolerated"
-        " force (N) | [T5s] at 0.2 s on $\\rho_{\\mathrm{cert}}$ |",
-        "|---|---|---|---|---|---|",
+        "| scenario | gains | $\\gamma$ (1/s) | $1/\\gamma$ (s) | $\\rho_{\\mathrm{cert}}$ (proof) |"
+        " tolerated force (N) | [T5s] at 0.2 s on $\\rho_{\\mathrm{cert}}$ |",
+        "|---|---|---|---|---|---|---|",
     ]
     for c in cases:
         s = stats[c]
         g = s["T5"]["gamma_per_s"]
         verdict = "holds ([H1], [H2] estimated)" if s["T5s"]["invariant"] else "fails"
         out.append(
-            f"| `{c}` | {_g(g, 2)} | {_g(1.0 / g)} | {_g(s['rho_certified'])} |"
+            f"| `{c}` | {_gains(c)} | {_g(g, 2)} | {_g(1.0 / g)} | {_g(s['rho_certified'])} |"
             f" {_g(s['tolerated_constant_force_N'])} | {verdict} |"
         )
     if (dir_ / "forces.json").exists():
@@ -495,7 +496,7 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
                 )
                 picked.append(best)
             for r in picked:
-                status = "**proven**" if r["status"] == "proven" else r["status"]
+                status = "**proven**" if r["proven"] else r["status"].replace("_", " ")
                 out.append(
                     f"| `{c}` | {_g(r['delta_s'])} | {_g(r['delta_T_N'])} | {_g(r['rho'])} | {_g(r['W'])} |"
                     f" {_g(r['rho_bar'])} | {_g(r['F0'])} | {_g(r['mu'])} | {_g(r['move_c0_N'])} |"
@@ -515,7 +516,7 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             for key, lp in tube["closed_loop"].items():
                 mode, c_tube = key.split("/tube=")
                 out.append(
-                    f"| `{c}` | {mode} | {'off' if c_tube == 'None' else c_tube + ' N'} |"
+                    f"| `{c}` | {mode} | {'off' if c_tube == 'None' else _g(float(c_tube)) + ' N'} |"
                     f" {_g(lp['iae_position_m_s'], 4)} | {_g(lp['convergence_time_s'])} |"
                     f" {lp['fallback_count']} | {lp['steps_tau_h_not_attained']} |"
                     f" {lp.get('first_in_omega')} | {lp.get('not_attained_after_entry')} /"
