@@ -26,9 +26,9 @@ the certificate of ``case1``, about 12 min):
    table and the detailed tables (Markdown).
 
 ``python scripts/guarantees_evidence.py all --dir DIR`` runs every step whose output is
-missing, in that order, then prints the tables. Mean solve times are wall times of one run
-on whatever else the machine is doing: only the ratio between the two forms of one mode,
-measured back to back, is meant to be compared.
+missing, in that order, then prints the tables. The solve-time cost is the ratio of the mean
+CPU time per solve (the controller's thread) of the two forms of one mode, run back to back;
+the wall times are in the JSON, but on a loaded machine they measure the waiting for a core.
 """
 
 from __future__ import annotations
@@ -149,12 +149,12 @@ def _gains(case: str) -> str:
 
 def _cost(lp: dict[str, Any]) -> str:
     """Mean solve time of the sampled form over the instantaneous one: CPU time of the
-    controller's thread (wall time in brackets)."""
+    controller's thread (the wall times are in the JSON; on a loaded machine they measure
+    the waiting for a core more than the solve)."""
     a, b = (lp["forms"][f] for f in FORMS)
-    wall = b["mean_solve_time_ms"] / a["mean_solve_time_ms"]
     if a.get("mean_compute_time_ms") and b.get("mean_compute_time_ms"):
-        return f"{b['mean_compute_time_ms'] / a['mean_compute_time_ms']:.2g}× ({wall:.2g}×)"
-    return f"— ({wall:.2g}×)"
+        return f"{b['mean_compute_time_ms'] / a['mean_compute_time_ms']:.2g}×"
+    return "—"
 
 
 def _every_rise(dir_: Path, case: str) -> str:
@@ -278,7 +278,7 @@ def evidence_table(dir_: Path, cases: list[str], modes: list[str]) -> str:
             if lp is not None:
                 parts.append(f"{mode} {_cost(lp)}")
         cells.append(", ".join(parts) or "—")
-    row("solve-time cost, sampled / instantaneous (mean CPU time per solve; wall)", cells)
+    row("solve-time cost, sampled / instantaneous (mean CPU time per solve)", cells)
     return "\n".join(lines)
 
 
@@ -394,8 +394,8 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
         " every rise inside the level):",
         "",
         "| scenario | mode | IAE inst. / sampled (m·s) | converged (5 cm) inst. / sampled (s) |"
-        " fallbacks inst. / sampled | rises inst. / sampled | mean solve, sampled / inst.:"
-        " CPU (wall) |",
+        " fallbacks inst. / sampled | rises inst. / sampled | mean CPU time per solve, sampled /"
+        " inst. |",
         "|---|---|---|---|---|---|---|",
     ]
     for c in cases:
