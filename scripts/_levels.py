@@ -3,7 +3,8 @@
 
 Computed, it is exactly what ``auv-lmpc roa NAME --samples 0 --certificate-boxes B
 --certificate-seconds S`` writes as ``rho_certified`` (the same sampled estimate, seed 0,
-then the certificate seeded with its worst point: :func:`auv_lmpc.roa.estimate_and_certify`).
+then the certificate seeded with its worst point: :func:`auv_lmpc.roa.estimate_region`, which
+``roa`` runs, with no simulated starts).
 With a box budget reached well before the time budget the level does not depend on the
 machine (the box count is what reproduces); the default, 12,000 boxes with 3,600 s, is the
 budget of ``docs/theory.md`` §7.4. Imported by the scripts beside it (``python
@@ -17,10 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from auv_lmpc.level_sets import scenario_level_sets
-from auv_lmpc.roa import ROASettings, certificate_summary, estimate_and_certify
+from auv_lmpc.roa import ROASettings, certificate_summary, estimate_region
 
 BOXES = 12_000
 """Default box budget of a level computed here (that of docs/theory.md §7.4)."""
@@ -66,24 +64,17 @@ def certified_level(name: str, args: argparse.Namespace) -> dict[str, Any]:
         }
     from auv_lmpc.scenario import load_scenario
 
-    sc = load_scenario(name)
-    _, sets = scenario_level_sets(sc, "the certified level is computed")
     settings = ROASettings(
         samples=0,
         certificate_boxes=args.certificate_boxes,
         certificate_seconds=args.certificate_seconds,
     )
-    estimate, cert, note = estimate_and_certify(
-        sets,
-        settings,
-        t_end=sc.duration,
-        n_times=settings.n_times,
-        n_starts=settings.n_starts,
-        rng=np.random.default_rng(settings.seed),
-    )
+    region = estimate_region(load_scenario(name), settings)  # roa's own path, no starts
+    estimate, cert, note = region.level, region.certified, region.certificate_note
     summary = certificate_summary(cert, note, estimate)
     if not summary.get("rho_certified"):
-        raise SystemExit(f"{name}: the certificate proved no level ({note})")
+        why = note or f"none within {args.certificate_boxes} boxes; give it more"
+        raise SystemExit(f"{name}: the certificate proved no level ({why})")
     return {
         "rho_cert": float(summary["rho_certified"]),
         "rho_estimate": float(estimate.rho),

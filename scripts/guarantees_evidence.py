@@ -37,6 +37,7 @@ import argparse
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -147,6 +148,11 @@ def _gains(case: str) -> str:
     return {"mpc4amvs": "MPC4AMVs", "certificate": "certificate"}.get(name, name)
 
 
+def _section(title: str, header: str) -> list[str]:
+    """A blank line, ``title``, a blank line, the table's ``header`` row and its rule."""
+    return ["", title, "", header, "|---" * (header.count("|") - 1) + "|"]
+
+
 def _cost(lp: dict[str, Any]) -> str:
     """Mean solve time of the sampled form over the instantaneous one: CPU time of the
     controller's thread (the wall times are in the JSON; on a loaded machine they measure
@@ -234,65 +240,51 @@ def evidence_table(dir_: Path, cases: list[str], modes: list[str]) -> str:
         rest = [d for d in tried if d not in proven]
         cells.append(f"{text}; not established: " + ", ".join(_g(d) for d in rest) + " s")
     row("rate part of [A3] ([T9], candidate tube)", cells)
-    for form in FORMS:
+
+    def per_mode(fmt: Callable[[dict[str, Any]], str]) -> list[str]:
+        """Per case: ``MODE fmt(loops)`` for each mode run, comma-separated."""
         cells = []
         for c in cases:
-            parts = []
-            for mode in modes:
-                lp = _loop(dir_, c, mode)
-                if lp is None:
-                    continue
-                f = lp["forms"][form]
-                if lp["T5s_invariant"]:
-                    r = f["rises"]
-                    parts.append(
-                        f"{mode} {r['rises_above_bound_attained']} / {r['rises_above_bound_not_attained']}"
-                    )
-                else:
-                    r = f["rises_inside_level"]
-                    parts.append(f"{mode} ({r['attained']} / {r['not_attained']})")
+            parts = [f"{m} {fmt(lp)}" for m in modes if (lp := _loop(dir_, c, m)) is not None]
             cells.append(", ".join(parts) or "—")
+        return cells
+
+    def rises(lp: dict[str, Any], form: str) -> str:
+        if lp["T5s_invariant"]:
+            r = lp["forms"][form]["rises"]
+            return f"{r['rises_above_bound_attained']} / {r['rises_above_bound_not_attained']}"
+        r = lp["forms"][form]["rises_inside_level"]
+        return f"({r['attained']} / {r['not_attained']})"
+
+    for form in FORMS:
         row(
             f"rises of $V$ above the no-rise level, unclipped / clipped, {form} form",
-            cells,
+            per_mode(lambda lp, form=form: rises(lp, form)),
         )
     for key, label, digits in (
         ("iae_position_m_s", "position IAE (m·s), instantaneous / sampled", 4),
         ("convergence_time_s", "convergence (5 cm, s), instantaneous / sampled", 3),
     ):
-        cells = []
-        for c in cases:
-            parts = []
-            for mode in modes:
-                lp = _loop(dir_, c, mode)
-                if lp is not None:
-                    a, b = (lp["forms"][f][key] for f in FORMS)
-                    parts.append(f"{mode} {_g(a, digits)} / {_g(b, digits)}")
-            cells.append(", ".join(parts) or "—")
-        row(label, cells)
-    cells = []
-    for c in cases:
-        parts = []
-        for mode in modes:
-            lp = _loop(dir_, c, mode)
-            if lp is not None:
-                parts.append(f"{mode} {_cost(lp)}")
-        cells.append(", ".join(parts) or "—")
-    row("solve-time cost, sampled / instantaneous (mean CPU time per solve)", cells)
+        row(
+            label,
+            per_mode(
+                lambda lp, key=key, digits=digits: " / ".join(
+                    _g(lp["forms"][f][key], digits) for f in FORMS
+                )
+            ),
+        )
+    row("solve-time cost, sampled / instantaneous (mean CPU time per solve)", per_mode(_cost))
     return "\n".join(lines)
 
 
 def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
     """The tables of docs/theory.md §7.3, §7.5 and §7.6 on the certified levels."""
     stats = {c: _t5s(dir_, c) for c in cases}
-    out: list[str] = []
-    out += [
+    out = _section(
         "[T5] (§7.3):",
-        "",
         "| scenario | $\\rho_{\\mathrm{cert}}$ | $\\gamma$ (1/s) | $L$ proven (W/s) | largest $\\delta$,"
         " proven | $L$ sampled (W/s) | largest $\\delta$ from the sampled $L$ |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    )[1:]  # no blank line before the first table
     for c in cases:
         s, t5 = stats[c], stats[c]["T5"]
         out.append(
@@ -300,14 +292,11 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             f" {t5['L_proven_W_per_s']:.3g} | {t5['largest_delta_proven_s']:.1e} s |"
             f" {t5['L_sampled_W_per_s']:.3g} | {t5['largest_delta_sampled_L_s']:.1e} s |"
         )
-    out += [
-        "",
+    out += _section(
         "[H2] second-order attempt (§7.3):",
-        "",
         "| scenario | $\\rho_{\\mathrm{cert}}$ | $\\max_t\\Vert A_t\\Vert$ | $\\max_t\\vert c_t\\vert$ |"
         " curvature $H$ (sampled) | $H$ needed for any invariant level |",
-        "|---|---|---|---|---|---|",
-    ]
+    )
     for c in cases:
         s, h = stats[c], stats[c]["linearised_bound_H2"]
         need = h["curvature_needed"]
@@ -316,17 +305,14 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             f"| `{c}` | {_g(s['rho_certified'])} | {_g(h['A_norm_max'])} | {_g(h['floor_max'])} |"
             f" {_g(h['curvature_sampled'], 2)} | {need_s} |"
         )
-    out += [
-        "",
+    out += _section(
         "[T5s] (§7.3; closed loop: sampled form, IPOPT):",
-        "",
         "| scenario | $\\rho_{\\mathrm{cert}}$ | $\\varepsilon_F$ (sampled; realised on the run) |"
         " ZOH floor $g(0)^2$ | $\\Omega_{\\rho_{\\mathrm{cert}}}$ invariant | no-rise level $W^{\\ast 2}$"
         " (random points only) | ultimate bound $W_u^2$ | decay $\\lambda$ / sample | rises above"
         " the no-rise level, attained + not | rises below it | steps with $\\tau_h$ not attained |"
         " largest $V$ after entering |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    )
     for c in cases:
         s, b, lp = stats[c], stats[c]["T5s"], stats[c]["closed_loop_sampled_ipopt"]
         raised = s["eps_predictor_raised_to_closed_loop"]
@@ -354,14 +340,11 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             + f" {s['steps_tau_h_not_attained']} |"
             f" {_g(lp['max_level_after_entering'], 4)} |"
         )
-    out += [
-        "",
+    out += _section(
         "[T5s] period range (§7.3, `certify.delta_window`):",
-        "",
         "| scenario | gains | [T5] largest $\\delta$, proven (sampled $L$) | [T5s] holds for $\\delta$"
         " in (s) | fails at (s) |",
-        "|---|---|---|---|---|",
-    ]
+    )
     for c in cases:
         s, t5, w = stats[c], stats[c]["T5"], stats[c].get("delta_search_T5s")
         if w is None:
@@ -387,17 +370,14 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             f"| `{c}` | {_gains(c)} | {t5['largest_delta_proven_s']:.1e}"
             f" ({t5['largest_delta_sampled_L_s']:.1e}) | {holds} | {fails} |"
         )
-    out += [
-        "",
+    out += _section(
         "Contraction forms per solver mode (§7.3; rises: above the no-rise level inside"
         " $\\Omega_{\\rho_{\\mathrm{cert}}}$, attained + not; in brackets where [T5s] gives no bound:"
         " every rise inside the level):",
-        "",
         "| scenario | mode | IAE inst. / sampled (m·s) | converged (5 cm) inst. / sampled (s) |"
         " fallbacks inst. / sampled | rises inst. / sampled | mean CPU time per solve, sampled /"
         " inst. |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    )
     for c in cases:
         for mode in modes:
             lp = _loop(dir_, c, mode)
@@ -418,15 +398,12 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
                 f" {a['fallback_count']} / {b['fallback_count']} | {rises(a)} / {rises(b)} |"
                 f" {_cost(lp)} |"
             )
-    out += [
-        "",
+    out += _section(
         "Rate of the candidate (§7.5, `rate_bound`):",
-        "",
         "| scenario | $\\rho_{\\mathrm{cert}}$ | $D$ (N/s, N/s, N m/s), proven | sampled lower estimate"
         " of $\\sup\\lvert\\dot\\tau_h\\rvert$ | $\\max_i (\\lvert B^+\\rvert D\\delta)_i$ (N) | same"
         " with the sampled estimate (N) | $\\Delta T$ (N) |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    )
     for c in cases:
         s, r = stats[c], stats[c]["rate_part_A3"]
         out.append(
@@ -435,14 +412,11 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             f" {_g(r['max_change_per_sample_N'])} | {_g(r['max_change_per_sample_sampled_N'])} |"
             f" {_g(max(r['rate_limit_N']))} |"
         )
-    out += [
-        "",
+    out += _section(
         "Gains (§7.6, §9):",
-        "",
         "| scenario | gains | $\\gamma$ (1/s) | $1/\\gamma$ (s) | $\\rho_{\\mathrm{cert}}$ (proof) |"
         " tolerated force (N) | [T5s] at 0.2 s on $\\rho_{\\mathrm{cert}}$ |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    )
     for c in cases:
         s = stats[c]
         g = s["T5"]["gamma_per_s"]
@@ -452,15 +426,12 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
             f" {_g(s['tolerated_constant_force_N'])} | {verdict} |"
         )
     if (dir_ / "forces.json").exists():
-        out += [
-            "",
+        out += _section(
             "§9: the plant's force off the model:",
-            "",
             "| scenario | tolerated force $\\gamma\\sqrt{2\\rho\\,\\lambda_{\\min}(M)}$ (N) | plant's"
             " force off the model: on the run / inside $\\Omega_{\\rho_{\\mathrm{cert}}}$ (N) |"
             " remark applies |",
-            "|---|---|---|---|",
-        ]
+        )
         for f in _read(dir_ / "forces.json"):
             applies = f["disturbance_force_max_inside_level_N"] <= f["tolerated_constant_force_N"]
             out.append(
@@ -474,16 +445,13 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
         c: _read(dir_ / f"tube-{c}.json")[c] for c in cases if (dir_ / f"tube-{c}.json").exists()
     }
     if tubes:
-        out += [
-            "",
+        out += _section(
             "[T9] rows (§7.5): at 0.2 s every level, at each shorter period the level with the"
             " widest tube:",
-            "",
             "| scenario | $\\delta$ (s) | $\\Delta T$ (N) | $\\rho$ | $W$ (N) | $\\bar\\rho$ | $F_0$ (N/s) |"
             " $\\mu$ (1/s) | $m(0)$ (N) | $c_{\\max}$ proven (N) | $c_{\\max}$ from point values (N) |"
             " (H-r2) proven | row |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
+        )
         for c, tube in tubes.items():
             rows = tube["theorem"]["rows"]
             delta0 = max(float(r["delta_s"]) for r in rows)
@@ -503,15 +471,12 @@ def detail_tables(dir_: Path, cases: list[str], modes: list[str]) -> str:
                     f" {_g(r['c_max_N'])} | {_g(r['c_max_sampled_values_N'])} |"
                     f" {_g(r['magnitude_proven'])} | {status} |"
                 )
-        out += [
-            "",
+        out += _section(
             "Closed loops with the candidate tube (§7.5):",
-            "",
             "| scenario | mode | tube | IAE (m s) | convergence (s) | fallbacks | $\\tau_h$ not attained,"
             " all steps | first step in $\\Omega$ | after it: not attained / rate-clipped / left $\\Omega$ |"
             " after it: max $\\lvert T_k - T^*_k\\rvert$, max $\\lvert T^*_{k+1} - T^*_k\\rvert$ (N) |",
-            "|---|---|---|---|---|---|---|---|---|---|",
-        ]
+        )
         for c, tube in tubes.items():
             for key, lp in tube["closed_loop"].items():
                 mode, c_tube = key.split("/tube=")
