@@ -163,6 +163,25 @@ def _cost(lp: dict[str, Any]) -> str:
     return "—"
 
 
+def _t5s_proven(dir_: Path, case: str) -> str:
+    """The periods at which [T5s] is proven with [H1] and [H2] bounded by interval arithmetic
+    (``DIR/proof-CASE.json``, written by ``scripts/sampled_proof_report.py CASE --json``), or
+    that none is where that proof was not run."""
+    path = dir_ / f"proof-{case}.json"
+    if not path.exists():
+        return "none ([H1], [H2] estimated)"
+    data = _read(path)
+    proof = data[0] if isinstance(data, list) else data
+    closes = sorted(float(r["delta"]) for r in proof["rows"] if r["closes"])
+    best = proof.get("largest_delta_that_closes_s")
+    if not closes:
+        return f"none of {', '.join(_g(float(r['delta'])) for r in proof['rows'])} s"
+    return (
+        "$\\delta$ = " + ", ".join(_g(d) for d in closes) + f" s, up to {_g(best)} s"
+        f" (on $\\rho$ = {_g(proof['rho_top'])})"
+    )
+
+
 def _every_rise(dir_: Path, case: str) -> str:
     """Every rise of ``V`` inside the level in the sampled-form IPOPT run, ``attained + not``."""
     lp = _loop(dir_, case, "ipopt")
@@ -225,7 +244,7 @@ def evidence_table(dir_: Path, cases: list[str], modes: list[str]) -> str:
             lo = search["smallest_delta_holds_s"]
             lo_s = f"≤ {_g(lo)}" if search["smallest_delta_fails_s"] is None else _g(lo)
             window = f"estimated: $\\delta \\in$ [{lo_s}, {_g(search['largest_delta_holds_s'])}] s"
-        cells.append(f"proven: none ([H1], [H2] estimated); {window}; at 0.2 s: {at}")
+        cells.append(f"proven: {_t5s_proven(dir_, c)}; {window}; at 0.2 s: {at}")
     row("[T5s] (sampled row (9f$_s$))", cells)
     cells = []
     for c in cases:
