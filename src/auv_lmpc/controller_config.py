@@ -26,13 +26,10 @@ from auv_lmpc.backstepping import BacksteppingGains, BacksteppingLaw
 from auv_lmpc.controllers.backstepping import BacksteppingController
 from auv_lmpc.controllers.base import Controller
 from auv_lmpc.controllers.cascade import CascadeController, VelocityController, VelocityGains
+from auv_lmpc.controllers.integral import check_integral_time
 from auv_lmpc.controllers.kinematic_lmpc import KinematicLMPC
 from auv_lmpc.controllers.lmpc import DynamicLMPC
-from auv_lmpc.controllers.lmpc_base import (
-    LMPCProblem,
-    check_candidate_tube,
-    check_integral_time,
-)
+from auv_lmpc.controllers.lmpc_base import LMPCProblem, check_candidate_tube
 from auv_lmpc.controllers.los import LOSGains, LOSGuidance
 from auv_lmpc.controllers.ocp import OCPWeights
 from auv_lmpc.controllers.pid import PIDController, PIDGains

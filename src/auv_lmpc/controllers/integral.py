@@ -40,6 +40,8 @@ Examples
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from auv_lmpc.reference import Reference
@@ -48,6 +50,32 @@ MIN_INTEGRAL_PERIODS = 5
 """``integral_time`` must be at least this many sampling periods: the integrator has to be
 slower than the LMPC's answer to a correction (about two samples), or the two loops
 interact."""
+
+
+def check_integral_time(value: float, sampling_period: float, field: str = "integral_time") -> None:
+    """Refuse an integral time that is not a finite number of at least
+    :data:`MIN_INTEGRAL_PERIODS` sampling periods.
+
+    Raises
+    ------
+    ValueError
+        Naming ``field``, the value and the accepted range.
+
+    Examples
+    --------
+    >>> check_integral_time(2.0, 0.2)
+    >>> check_integral_time(0.4, 0.2)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: integral_time = 0.4 s: ... give at least 5 sampling periods (1 s), ...
+    """
+    low = MIN_INTEGRAL_PERIODS * sampling_period
+    if not (math.isfinite(value) and value >= low - 1e-12):
+        raise ValueError(
+            f"{field} = {value:g} s: the integrator must be slower than the LMPC's answer to a"
+            f" correction; give at least {MIN_INTEGRAL_PERIODS} sampling periods ({low:g} s),"
+            " or leave it unset for no integral action"
+        )
 
 
 class PositionIntegral:
@@ -117,4 +145,4 @@ class PositionIntegral:
         return {"integral_max_shift": self.max_shift, "integral_paused_steps": self.paused}
 
 
-__all__ = ["MIN_INTEGRAL_PERIODS", "PositionIntegral"]
+__all__ = ["MIN_INTEGRAL_PERIODS", "PositionIntegral", "check_integral_time"]

@@ -69,7 +69,7 @@ from auv_lmpc.controllers.guard import (
     log_fallback,
 )
 from auv_lmpc.controllers.guard import deadline_clock as _deadline_clock
-from auv_lmpc.controllers.integral import MIN_INTEGRAL_PERIODS, PositionIntegral
+from auv_lmpc.controllers.integral import PositionIntegral, check_integral_time
 from auv_lmpc.controllers.ocp import N_DISTURBANCE, NX, OCPWeights, TrackingOCP
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference, ReferenceSample
@@ -308,32 +308,6 @@ def check_candidate_tube(value: float, delta_T: float, field: str = "candidate_t
             f"{field} = {value:g} N exceeds the per-sample rate limit Delta T = {delta_T:g} N"
             f" (thrust_rate_max * sampling_period); choose a value in (0, {delta_T:g}]"
             " or remove it"
-        )
-
-
-def check_integral_time(value: float, sampling_period: float, field: str = "integral_time") -> None:
-    """Refuse an integral time that is not a finite number of at least
-    :data:`~auv_lmpc.controllers.integral.MIN_INTEGRAL_PERIODS` sampling periods.
-
-    Raises
-    ------
-    ValueError
-        Naming ``field``, the value and the accepted range.
-
-    Examples
-    --------
-    >>> check_integral_time(2.0, 0.2)
-    >>> check_integral_time(0.4, 0.2)  # doctest: +ELLIPSIS
-    Traceback (most recent call last):
-    ...
-    ValueError: integral_time = 0.4 s: ... give at least 5 sampling periods (1 s), ...
-    """
-    low = MIN_INTEGRAL_PERIODS * sampling_period
-    if not (math.isfinite(value) and value >= low - 1e-12):
-        raise ValueError(
-            f"{field} = {value:g} s: the integrator must be slower than the LMPC's answer to a"
-            f" correction; give at least {MIN_INTEGRAL_PERIODS} sampling periods ({low:g} s),"
-            " or leave it unset for no integral action"
         )
 
 
