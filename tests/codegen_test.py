@@ -117,7 +117,13 @@ def test_sampled_contraction_runs_in_c(pairs: dict[str, Any]) -> None:
     assert ctrl.problem.contraction_form == "sampled"
     assert "sampled" in Path(ctrl.library_path.parent / "lmpc.h").read_text()
     optimal = np.array([s is StepStatus.OPTIMAL for s in c.status])
-    assert optimal.mean() > 0.9
+    # the row's curvature and the SQP steps after a failing real-time iteration are in the
+    # C too (lmpc_cg_iterate's weight and multiplier, m->row_weight): no step falls back
+    # (the linearised row alone fell back at 7 of these 200 steps), and some RTI steps
+    # took more than one QP (only the first step starts cold)
+    assert optimal.all()
+    assert int(np.max(c.iterations[1:])) > 1
+    assert "ROW_ITERATIONS = 8" in Path(ctrl.library_path.parent / "lmpc.c").read_text()
     # the applied move never predicts a larger V at the next sample than T_h (up to the
     # check's tolerance), and the C's margins are the Python ones
     assert float(np.nanmin(c.contraction_margin[optimal])) >= -1e-4

@@ -253,6 +253,35 @@ def lyapunov_value(params: VehicleParams, gains: BacksteppingGains, x: Any, x_re
     return 0.5 * o.dot(e, Kp @ e) + 0.5 * o.dot(sigma, M @ sigma)
 
 
+def lyapunov_residual(params: VehicleParams, gains: BacksteppingGains, x: Any, x_ref: Any) -> Any:
+    """The residual ``r = [Kp^(1/2) e; L^T sigma]`` (``M = L L^T``, Cholesky) whose half
+    squared norm is :func:`lyapunov_value`: ``V = 1/2 r^T r``. Its Jacobian gives the
+    Gauss–Newton curvature of ``V`` (positive semidefinite by construction) that the
+    real-time iteration's QP adds for the sampled contraction row
+    (:mod:`auv_lmpc.controllers.contraction`). NumPy arrays and CasADi symbols alike.
+
+    Examples
+    --------
+    >>> from auv_lmpc.vehicle import load_vehicle
+    >>> p, g = load_vehicle("falcon"), BacksteppingGains()
+    >>> x, x_ref = np.array([0.1, -0.2, 0.3, 0.2, 0.0, 0.1]), np.array([0, 0, 0, 1.0, 0, 0])
+    >>> r = lyapunov_residual(p, g, x, x_ref)
+    >>> bool(np.isclose(0.5 * r @ r, lyapunov_value(p, g, x, x_ref)))
+    True
+    """
+    o = ops_for(x, x_ref)
+    ref = components(x_ref, 6)
+    cd, sd = o.cos(ref[2]), o.sin(ref[2])
+    eta_d = o.stack(ref[0:3])
+    eta_d_dot = o.stack([cd * ref[3] - sd * ref[4], sd * ref[3] + cd * ref[4], ref[5]])
+    R, _, e, _, s = _errors(gains, x, eta_d, eta_d_dot)
+    M = np.asarray(params.M, dtype=float)
+    L_T = o.const(np.linalg.cholesky(0.5 * (M + M.T)).T)
+    r_e = o.const(np.diag(np.sqrt(gains.Kp))) @ e
+    r_s = L_T @ (R.T @ s)
+    return o.stack([*components(r_e, 3), *components(r_s, 3)])
+
+
 def auxiliary_thrust(
     params: VehicleParams, tau_h: np.ndarray, previous: np.ndarray, limits: InputLimits
 ) -> tuple[np.ndarray, bool]:

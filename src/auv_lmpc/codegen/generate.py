@@ -7,7 +7,9 @@ real-time-iteration controller (:class:`~auv_lmpc.controllers.rti.RealTimeLMPC`)
 ``lmpc_cg_law``              the backstepping law and its Lyapunov data (offset-free: with the
                              estimated disturbance, ``BacksteppingLaw._packed_disturbed``)
 ``lmpc_cg_F``                the RK4 predictor (the auxiliary roll-out)
-``lmpc_cg_iterate``          QP data, DAQP solve and map back to ``w`` (one SQP step)
+``lmpc_cg_iterate``          QP data, DAQP solve and map back to ``w`` (one SQP step; with
+                             the sampled row also its curvature weight in and the answer's
+                             row multiplier out)
 ``lmpc_cg_iterate_shifted``  the same at the shifted previous solution (one RTI step)
 
 The steps between them (reference window, ``T_h``, contraction row, answer check,
@@ -234,12 +236,16 @@ def step_functions(controller: RealTimeLMPC) -> list[ca.Function]:
     V_next, grad = controller.next_lyapunov.function(x, T, x_ref1, *theta)
     wb = ca.MX.sym("w_bar", controller.ocp.n_w)
     pp = ca.MX.sym("p", controller.ocp.p.shape[0])
+    # with the sampled row: the row's curvature weight in, the answer's multiplier out
+    mu = [ca.MX.sym("mu")] if qp.row_curvature else []
+    its = [ca.densify(o) for o in qp.iterate.call([wb, pp, *mu])]
+    its_shifted = [ca.densify(o) for o in shifted.call([wb, pp, *mu])]
     return [
         ca.Function("lmpc_cg_reference", [t], [ca.densify(ref_fun(t))]),
         ca.Function("lmpc_cg_law", [z, *theta], [ca.densify(law)]),
         ca.Function("lmpc_cg_F", [x, T, *theta], [ca.densify(controller.ocp.F(x, T, *theta))]),
-        ca.Function("lmpc_cg_iterate", [wb, pp], [ca.densify(qp.iterate(wb, pp))]),
-        ca.Function("lmpc_cg_iterate_shifted", [wb, pp], [ca.densify(shifted(wb, pp))]),
+        ca.Function("lmpc_cg_iterate", [wb, pp, *mu], its),
+        ca.Function("lmpc_cg_iterate_shifted", [wb, pp, *mu], its_shifted),
         ca.Function(
             "lmpc_cg_sampled", [x, T, x_ref1, *theta], [ca.densify(V_next), ca.densify(grad)]
         ),
@@ -374,6 +380,8 @@ def write_package(
             else "nominal"
         ),
         "SAMPLED": "1" if sampled else "0",
+        "ROW_CURVATURE": "1" if ctrl.qp.row_curvature else "0",
+        "ROW_ITERATIONS": str(int(ctrl.row_iterations)),
         "SAMPLED_TOL_ABS": _c(SAMPLED_TOL_ABS),
         "SAMPLED_TOL_REL": _c(SAMPLED_TOL_REL),
         "CONTRACTION_WORD": (
@@ -453,14 +461,14 @@ def memory_bytes(sizes: dict[str, int], pointer_bytes: int = 8) -> int:
     >>> sizes = {"N": 1, "NU": 1, "NW": 8, "NP": 16, "SZ_ARG": 1, "SZ_RES": 1, "SZ_IW": 1,
     ...          "SZ_W": 1}
     >>> memory_bytes(sizes), memory_bytes(sizes, pointer_bytes=4)
-    (608, 600)
+    (616, 608)
     """
     fields = [
         (8, 8, 3 * sizes["NW"] + sizes["NP"] + 11 * (sizes["N"] + 1) + sizes["NU"] + 2 + 5),
         (4, 4, 3),  # has_w, ready, qp_iter_limit
         (pointer_bytes, pointer_bytes, sizes["SZ_ARG"] + sizes["SZ_RES"]),
         (8, 8, sizes["SZ_IW"]),  # long long
-        (8, 8, sizes["SZ_W"]),
+        (8, 8, sizes["SZ_W"] + 1),  # work, row_weight
     ]
     offset = 0
     for size, align, count in fields:

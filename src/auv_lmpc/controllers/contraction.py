@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from auv_lmpc._backend import dot
-from auv_lmpc.backstepping import BacksteppingGains, lyapunov_value
+from auv_lmpc.backstepping import BacksteppingGains, lyapunov_residual, lyapunov_value
 from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.vehicle import VehicleParams
 
@@ -61,6 +61,26 @@ def normalised_row(c_raw: np.ndarray, d_raw: float) -> tuple[np.ndarray, float]:
     if scale <= 1e-12:
         return np.zeros_like(c_raw), 0.0
     return c_raw / scale, float(d_raw) / scale
+
+
+def row_curvature(
+    residual: ca.Function, x1_bar: Any, B_0: Any, T_bar: Any, x_ref1: Any, weight: Any
+) -> tuple[Any, Any, Any]:
+    """The sampled row's curvature term of an SQP step in the first thrust, on CasADi
+    symbols: ``weight/2 (T_0 - T_bar)^T G (T_0 - T_bar)`` as the Hessian ``weight G`` and
+    the linear term ``-weight G T_bar`` of the QP in absolute variables, and ``|grad phi|``.
+
+    ``G = J^T J`` with ``J = (dr/dx1)(x1_bar) B_0`` the Jacobian of the residual
+    ``r(F(x_0, T))`` of ``V = 1/2 |r|^2`` at the linearisation point ``T_bar``
+    (``B_0 = dF/dT``, ``x1_bar = F(x_0, T_bar)``), so ``grad phi = J^T r``. ``G`` is
+    positive semidefinite by construction; it is the exact Hessian of ``phi`` up to the
+    terms ``r_i d^2 r_i / dT^2`` (zero where ``r = 0``), as the cost's Hessian is its own
+    Gauss–Newton Hessian. The QP layouts of :mod:`auv_lmpc.controllers.qp` add both terms
+    to their ``T_0`` block."""
+    r, J_x = residual(x1_bar, x_ref1)
+    J = ca.mtimes(J_x, B_0)
+    H = weight * ca.mtimes(J.T, J)
+    return H, -ca.mtimes(H, T_bar), ca.norm_2(ca.mtimes(J.T, r))
 
 
 class SampledContraction:
@@ -97,6 +117,17 @@ class SampledContraction:
         ).expand()
         self._n_theta = F.size1_in(2) if theta else 0
         self._call = BufferedFunction(self.function)
+        # V = 1/2 |r|^2: the residual and its Jacobian in the next state, for the
+        # Gauss-Newton curvature of the row in the QP (row_curvature)
+        x1 = ca.SX.sym("x1", 6)
+        r = lyapunov_residual(params, gains, x1, x_ref1)
+        self.residual = ca.Function(
+            "lyapunov_residual",
+            [x1, x_ref1],
+            [r, ca.jacobian(r, x1)],
+            ["x1", "x_ref1"],
+            ["r", "dr_dx1"],
+        ).expand()
 
     def value(
         self, x0: np.ndarray, T: np.ndarray, x_ref1: np.ndarray, theta: Any = None
@@ -136,4 +167,5 @@ __all__ = [
     "ContractionForm",
     "SampledContraction",
     "normalised_row",
+    "row_curvature",
 ]

@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 
 from auv_lmpc.casadi_buffer import BufferedFunction
+from auv_lmpc.controllers.contraction import row_curvature
 from auv_lmpc.controllers.ocp import NX, TrackingOCP
 
 CONDENSED_SOLVERS = ("daqp", "qpoases")
@@ -102,6 +103,13 @@ def _conic(name: str, H: ca.Sparsity, A: ca.Sparsity, options: dict[str, Any]) -
     return ca.conic(f"lmpc_qp_{plugin}", plugin, {"h": H, "a": A}, opts)
 
 
+def _next_weight(lam: Any, g_norm: Any) -> Any:
+    """The sampled row's multiplier in J units, ``max(lam, 0) / |d phi / dT|`` (0 where the
+    row is void, ``|d phi / dT| <= 1e-12``): ``lam`` is the normalised row's multiplier
+    (``c = grad / |grad|``), the row ``phi(T_0) - V_h <= 0`` has ``lam / |grad|``."""
+    return ca.fmax(lam, 0) / ca.fmax(g_norm, 1e-12) * (g_norm > 1e-12)
+
+
 def _diag(v: np.ndarray) -> ca.DM:
     """``diag(v)`` with only the diagonal stored (no products with its zeros)."""
     return ca.DM(ca.Sparsity.diag(len(v)), np.asarray(v, dtype=float))
@@ -114,7 +122,9 @@ class _OCPPieces:
     :class:`casadi.MX` (matrix graph: dense products stay single BLAS-like nodes).
     """
 
-    def __init__(self, ocp: TrackingOCP, sym: Any = ca.SX) -> None:
+    def __init__(
+        self, ocp: TrackingOCP, sym: Any = ca.SX, row_residual: ca.Function | None = None
+    ) -> None:
         N, nu = ocp.N, ocp.nu
         self.p = p = sym.sym("p", ocp.p.shape[0])
         self.x0 = p[:NX]
@@ -136,6 +146,7 @@ class _OCPPieces:
         self.B: list[Any] = []
         self.r: list[Any] = []  # X_{k+1} = A_k X_k + B_k T_k + r_k (r_0 absorbs X_0 = x0)
         self.Ub: list[Any] = []
+        self.F_bar: list[Any] = []
         for i in range(N):
             xi, ui = ocp._x_index[i], ocp._u_index[i]
             Xb = self.x0 if i == 0 else w_bar[int(xi[0]) : int(xi[-1]) + 1]
@@ -144,6 +155,7 @@ class _OCPPieces:
             self.A.append(Ak)
             self.B.append(Bk)
             self.Ub.append(Ub)
+            self.F_bar.append(F_bar)
             self.r.append(F_bar - ca.mtimes(Bk, Ub) - (0 if i == 0 else ca.mtimes(Ak, Xb)))
         Qd, Rd, Pd = (
             np.asarray(v, dtype=float) for v in (ocp.weights.Q, ocp.weights.R, ocp.weights.P)
@@ -158,6 +170,16 @@ class _OCPPieces:
             centre = p[k + nu + 1 : k + 2 * nu + 1]
             self.first_lb = ca.fmax(self.first_lb, centre - ocp.tube)
             self.first_ub = ca.fmin(self.first_ub, centre + ocp.tube)
+        # The sampled row's curvature: mu J^T J in the T_0 block (mu the row's multiplier)
+        curv = row_residual is not None and ocp.contraction
+        self.mu = sym.sym("mu") if curv else None
+        self.H_row: Any = None
+        self.q_row: Any = None
+        self.g_norm: Any = None
+        if row_residual is not None and curv:
+            self.H_row, self.q_row, self.g_norm = row_curvature(
+                row_residual, self.F_bar[0], self.B[0], self.Ub[0], self.ref[:, 1], self.mu
+            )
         # Offset-free: the input cost is ||T_i - T_w||_R^2, a linear term -2 R T_w per stage.
         self.q_input = (
             -2 * ca.DM(Rd) * ocp.input_target(self.x0, p_theta[0])
@@ -175,13 +197,31 @@ class QPIteration:
     solver_name: str
     iterate: ca.Function
     n_z: int
+    row_curvature: bool = False
+    """Whether the QP carries the sampled row's curvature (built with ``row_residual``):
+    ``iterate(w̄, p, mu) -> (w, mu_next)``, see :meth:`solve`."""
 
     def __call__(self, w_bar: np.ndarray, p: np.ndarray, *, shifted: bool = False) -> np.ndarray:
-        """The QP answer in the OCP's layout.
+        """The QP answer in the OCP's layout (with the row's curvature weight 0).
 
         With ``shifted=True``, ``w_bar`` is the *previous* solution and the linearisation
         point is its shift (the ``shift`` function given at construction), inside the
         same call.
+        """
+        return self.solve(w_bar, p, shifted=shifted)[0]
+
+    def solve(
+        self, w_bar: np.ndarray, p: np.ndarray, *, shifted: bool = False, row_weight: float = 0.0
+    ) -> tuple[np.ndarray, float]:
+        """The QP answer in the OCP's layout and the sampled row's multiplier.
+
+        With :attr:`row_curvature`, the Hessian's ``T_0`` block carries
+        ``row_weight * J^T J`` (:func:`~auv_lmpc.controllers.contraction.row_curvature`: the
+        Lagrangian term ``lambda d^2 phi / dT_0^2`` of an SQP step on the row
+        ``phi(T_0) <= V_h``, Gauss–Newton), and the second result is the multiplier of that
+        row in J units (the normalised row's multiplier over ``|d phi / dT|``), the weight
+        for the next QP; without it, ``row_weight`` is ignored and the second result is 0.
+        See :meth:`__call__` for ``shifted``.
 
         CasADi prints a failing conic's whole input data to ``sys.stderr`` (hundreds of
         lines); that text is captured here and reduced to the one-line message of the
@@ -195,40 +235,46 @@ class QPIteration:
         sink = io.StringIO()
         try:
             with contextlib.redirect_stderr(sink):
-                w = self._evaluate(w_bar, p, shifted)
+                w, weight = self._evaluate(w_bar, p, shifted, row_weight)
         except RuntimeError as exc:
             raise QPSolveError(f"{self.solver_name}: {str(exc).splitlines()[0][:200]}") from None
         out = np.asarray(w.full() if isinstance(w, ca.DM) else w, dtype=float).reshape(-1)
         if not np.all(np.isfinite(out)):
             raise QPSolveError(f"{self.solver_name}: non-finite answer")
-        return out
+        return out, weight
 
-    def _evaluate(self, w_bar: np.ndarray, p: np.ndarray, shifted: bool) -> Any:
+    def _evaluate(
+        self, w_bar: np.ndarray, p: np.ndarray, shifted: bool, row_weight: float
+    ) -> tuple[Any, float]:
         """One QP iteration (may raise whatever CasADi or the conic raises)."""
+        extra = [row_weight] if self.row_curvature else []
         if self._split is None:
             fun = self._calls[1] if shifted else self._calls[0]
             if fun is None:
                 raise ValueError("shifted=True needs the shift function at construction")
-            w = fun(w_bar, p)[0]
-        else:
-            data, conic, build_w = self._split
-            if shifted:
-                if self._shift_fn is None:
-                    raise ValueError("shifted=True needs the shift function at construction")
-                args = self._ocp.shift_arguments(np.asarray(p))
-                w_bar = self._shift_fn(w_bar, *args).full().reshape(-1)
-            outs = data(w_bar, p)
-            z = conic(
-                h=outs[0],
-                g=outs[1],
-                a=outs[2],
-                lba=outs[3],
-                uba=outs[4],
-                lbx=outs[5],
-                ubx=outs[6],
-            )["x"]
-            w = build_w(z, w_bar, p, outs)
-        return w
+            res = fun(w_bar, p, *extra)
+            return res[0], float(res[1][0]) if self.row_curvature else 0.0
+        data, conic, build_w = self._split
+        if shifted:
+            if self._shift_fn is None:
+                raise ValueError("shifted=True needs the shift function at construction")
+            args = self._ocp.shift_arguments(np.asarray(p))
+            w_bar = self._shift_fn(w_bar, *args).full().reshape(-1)
+        outs = data(w_bar, p, *extra)
+        sol = conic(
+            h=outs[0],
+            g=outs[1],
+            a=outs[2],
+            lba=outs[3],
+            uba=outs[4],
+            lbx=outs[5],
+            ubx=outs[6],
+        )
+        w = build_w(sol["x"], w_bar, p, outs)
+        if not self.row_curvature:
+            return w, 0.0
+        weight = _next_weight(sol["lam_a"][self._row], outs[-1])
+        return w, float(ca.DM(weight))
 
     def _wrap(
         self,
@@ -240,8 +286,14 @@ class QPIteration:
         *,
         shift: ca.Function | None,
         fused: bool = True,
+        row: int | None = None,
     ) -> None:
+        """``data(w̄, p[, mu])`` gives the conic's inputs (``h, g, a, lba, uba, lbx, ubx``),
+        the extras ``build_w`` reads and, last with the row's curvature, ``|d phi / dT|``;
+        ``row`` is then the index of the sampled row among the conic's rows."""
         self.compiled = False
+        self.row_curvature = row is not None
+        self._row = -1 if row is None else int(row)
         if compile_data:  # True, or "auto": compile if a C compiler is available
             try:
                 data = compiled(data)
@@ -260,20 +312,26 @@ class QPIteration:
             return
         wb = ca.MX.sym("w_bar", ocp.n_w)
         pp = ca.MX.sym("p", ocp.p.shape[0])
+        mu = [ca.MX.sym("mu")] if self.row_curvature else []
 
-        def graph(w_lin: ca.MX) -> ca.MX:
-            outs = data(w_lin, pp)
+        def graph(w_lin: ca.MX) -> list[ca.MX]:
+            outs = data(w_lin, pp, *mu)
             sol = conic(
                 h=outs[0], g=outs[1], a=outs[2], lba=outs[3], uba=outs[4], lbx=outs[5], ubx=outs[6]
             )
-            return build_w(sol["x"], w_lin, pp, outs)
+            w = build_w(sol["x"], w_lin, pp, outs)
+            if not self.row_curvature:
+                return [w]
+            return [w, _next_weight(sol["lam_a"][self._row], outs[-1])]
 
         tag = self.solver_name.replace("-", "_")
-        self.iterate = ca.Function(f"iterate_{tag}", [wb, pp], [graph(wb)])
+        self.iterate = ca.Function(f"iterate_{tag}", [wb, pp, *mu], graph(wb))
         self._iterate_shifted: ca.Function | None = None
         if shift is not None:
             self._iterate_shifted = ca.Function(
-                f"iterate_shifted_{tag}", [wb, pp], [graph(shift(wb, *ocp.shift_arguments(pp)))]
+                f"iterate_shifted_{tag}",
+                [wb, pp, *mu],
+                graph(shift(wb, *ocp.shift_arguments(pp))),
             )
         # Evaluated on bound buffers: no conversion per call (same code, same bits).
         self._calls = (
@@ -293,10 +351,11 @@ class CondensedQP(QPIteration):
         *,
         shift: ca.Function | None = None,
         compile_data: bool | str = False,
+        row_residual: ca.Function | None = None,
     ) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
-        pc = _OCPPieces(ocp, ca.MX)
+        pc = _OCPPieces(ocp, ca.MX, row_residual)
         n_u = N * nu
         # Free response s_k (X_k at T = 0): s_1 = r_0, s_{k+1} = A_k s_k + r_k.
         s_free: list[ca.MX] = [pc.r[0]]
@@ -326,10 +385,14 @@ class CondensedQP(QPIteration):
                 G = ca.mtimes(A_T[i + 1], G)
                 blocks[i][j] = ca.mtimes(B_T[i], G)
                 blocks[j][i] = blocks[i][j].T
+        if pc.H_row is not None:  # the sampled row's curvature (contraction.row_curvature)
+            blocks[0][0] = blocks[0][0] + pc.H_row
         H = ca.blockcat(blocks)
         q = ca.vertcat(*(ca.mtimes(B_T[j], g_k[j + 1]) for j in range(N)))
         if pc.q_input is not None:
             q = q + ca.repmat(pc.q_input, N, 1)
+        if pc.q_row is not None:
+            q = q + ca.vertcat(pc.q_row, ca.MX(n_u - nu, 1))
         D = np.zeros(((N - 1) * nu, n_u))  # -dT <= T_k - T_{k-1} <= dT   (9e)
         for k in range(1, N):
             D[(k - 1) * nu : k * nu, k * nu : (k + 1) * nu] = np.eye(nu)
@@ -343,22 +406,22 @@ class CondensedQP(QPIteration):
             ubA = ca.vertcat(ubA, pc.d)
         lbu = ca.vertcat(pc.first_lb, ca.DM(np.tile(pc.T_min, N - 1)))  # (9d)
         ubu = ca.vertcat(pc.first_ub, ca.DM(np.tile(pc.T_max, N - 1)))
-        data = ca.Function(
-            "condensed_qp_data",
-            [pc.w_bar, pc.p],
-            [
-                ca.densify(H),
-                q,
-                ca.densify(A),
-                lbA,
-                ubA,
-                lbu,
-                ubu,
-                ca.horzcat(*pc.A[1:]) if N > 1 else ca.MX(NX, 0),
-                ca.horzcat(*pc.B),
-                ca.horzcat(*pc.r),
-            ],
-        )
+        curv = pc.mu is not None
+        inputs: list[Any] = [pc.w_bar, pc.p, *([pc.mu] if curv else [])]
+        outputs: list[Any] = [
+            ca.densify(H),
+            q,
+            ca.densify(A),
+            lbA,
+            ubA,
+            lbu,
+            ubu,
+            ca.horzcat(*pc.A[1:]) if N > 1 else ca.MX(NX, 0),
+            ca.horzcat(*pc.B),
+            ca.horzcat(*pc.r),
+            *([pc.g_norm] if curv else []),
+        ]
+        data = ca.Function("condensed_qp_data", inputs, outputs)
         conic = _conic(
             solver, ca.Sparsity.dense(n_u, n_u), ca.Sparsity.dense(A.shape[0], n_u), options or {}
         )
@@ -375,7 +438,8 @@ class CondensedQP(QPIteration):
                 parts += [Um[:, k], X]
             return ca.vertcat(*parts)
 
-        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift)
+        row = A.shape[0] - 1 if curv else None  # the sampled row is the last one
+        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift, row=row)
 
 
 class StageQP(QPIteration):
@@ -389,10 +453,11 @@ class StageQP(QPIteration):
         *,
         shift: ca.Function | None = None,
         compile_data: bool | str = False,
+        row_residual: ca.Function | None = None,
     ) -> None:
         self.solver_name = solver
         N, nu = ocp.N, ocp.nu
-        pc = _OCPPieces(ocp)
+        pc = _OCPPieces(ocp, ca.SX, row_residual)
         # z = [T_0 | X_1 P_1 T_1 | ... | X_{N-1} P_{N-1} T_{N-1} | X_N]
         nxs = [0] + [NX + nu] * (N - 1) + [NX]
         nus = [nu] * N + [0]
@@ -413,6 +478,10 @@ class StageQP(QPIteration):
                 if pc.q_input is not None:
                     q[u_of[k] : u_of[k] + nu] = pc.q_input
         H = ca.SX(ca.DM(ca.Sparsity.diag(n_z), h_diag))
+        if pc.H_row is not None:  # the sampled row's curvature (contraction.row_curvature)
+            u0 = slice(u_of[0], u_of[0] + nu)
+            H[u0, u0] = H[u0, u0] + pc.H_row
+            q[u0] = q[u0] + pc.q_row
         n_a = sum(nxs[1:]) + sum(ngs)
         A = ca.SX(n_a, n_z)
         lba = ca.SX.zeros(n_a)
@@ -435,6 +504,7 @@ class StageQP(QPIteration):
                 A[row : row + nu, nxt + NX : nxt + NX + nu] = -eye_u
                 row += nu
             if k == 0 and ocp.contraction:  # c^T T_0 <= d   (9f)
+                contraction_row = row
                 A[row, u_of[0] : u_of[0] + nu] = pc.c.T
                 lba[row] = -np.inf
                 uba[row] = pc.d
@@ -447,9 +517,10 @@ class StageQP(QPIteration):
                 row += nu
             lbz[u_of[k] : u_of[k] + nu] = pc.first_lb if k == 0 else pc.T_min  # (9d)
             ubz[u_of[k] : u_of[k] + nu] = pc.first_ub if k == 0 else pc.T_max
-        data = ca.Function(
-            "stage_qp_data", [pc.w_bar, pc.p], [H, q, A, lba, uba, lbz, ubz]
-        ).expand()
+        curv = pc.mu is not None
+        inputs: list[Any] = [pc.w_bar, pc.p, *([pc.mu] if curv else [])]
+        outputs: list[Any] = [H, q, A, lba, uba, lbz, ubz, *([pc.g_norm] if curv else [])]
+        data = ca.Function("stage_qp_data", inputs, outputs).expand()
         to_w = np.empty(ocp.n_w, dtype=int)  # w = [z; x0][to_w]
         for k in range(N + 1):
             if k >= 1:
@@ -468,7 +539,16 @@ class StageQP(QPIteration):
         def build_w(z: ca.DM, wb: np.ndarray, pp: np.ndarray, outs: Any) -> np.ndarray:
             return np.concatenate([z.full().reshape(-1), np.asarray(pp)[:NX]])[index]
 
-        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift, fused=False)
+        self._wrap(
+            data,
+            build_w,
+            conic,
+            ocp,
+            compile_data,
+            shift=shift,
+            fused=False,
+            row=contraction_row if curv else None,
+        )
 
 
 class SparseQP(QPIteration):
@@ -482,6 +562,7 @@ class SparseQP(QPIteration):
         *,
         shift: ca.Function | None = None,
         compile_data: bool | str = False,
+        row_residual: ca.Function | None = None,
     ) -> None:
         self.solver_name = solver
         nlp = ocp.nlp()
@@ -492,10 +573,38 @@ class SparseQP(QPIteration):
         A_bar = ca.substitute(ca.jacobian(g, w), w, w_bar)
         g0 = ca.substitute(g, w, w_bar) - A_bar @ w_bar
         Hn = ca.SX(ca.evalf(H))
+        curv = row_residual is not None and ocp.contraction_index is not None
+        mu: list[Any] = [ca.SX.sym("mu")] if curv else []
+        g_norm: list[Any] = []
+        if (
+            curv and row_residual is not None
+        ):  # the sampled row's curvature (contraction.row_curvature) in the T_0 block
+            nu = ocp.nu
+            u0 = [int(i) for i in ocp._u_index[0]]
+            T0 = w_bar[u0]
+            theta = [p[p.shape[0] - ocp.n_theta :]] if ocp.n_theta else []
+            x1 = ocp.F(p[:NX], T0, *theta)
+            ref1 = p[NX + nu + NX : NX + nu + 2 * NX]
+            H_row, q_row, norm = row_curvature(
+                row_residual, x1, ca.jacobian(x1, T0), T0, ref1, mu[0]
+            )
+            Hn[u0, u0] = Hn[u0, u0] + H_row
+            q0 = ca.SX(q0)
+            q0[u0] = q0[u0] + q_row
+            g_norm = [norm]
         data = ca.Function(
             "sparse_qp_data",
-            [w_bar, p],
-            [Hn, q0, A_bar, ocp.lbg - g0, ocp.ubg - g0, ca.DM(ocp.lbx), ca.DM(ocp.ubx)],
+            [w_bar, p, *mu],
+            [
+                Hn,
+                q0,
+                A_bar,
+                ocp.lbg - g0,
+                ocp.ubg - g0,
+                ca.DM(ocp.lbx),
+                ca.DM(ocp.ubx),
+                *g_norm,
+            ],
         ).expand()
         conic = _conic(solver, Hn.sparsity(), A_bar.sparsity(), options or {})
         self.n_z = ocp.n_w
@@ -503,7 +612,15 @@ class SparseQP(QPIteration):
         def build_w(z: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
             return z
 
-        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift)
+        self._wrap(
+            data,
+            build_w,
+            conic,
+            ocp,
+            compile_data,
+            shift=shift,
+            row=ocp.contraction_index if curv else None,
+        )
 
 
 def make_qp(
@@ -513,8 +630,12 @@ def make_qp(
     *,
     shift: ca.Function | None = None,
     compile_data: bool | str = False,
+    row_residual: ca.Function | None = None,
 ) -> QPIteration:
-    """The QP iteration for ``solver`` (a name from :data:`QP_SOLVERS` or ``"auto"``)."""
+    """The QP iteration for ``solver`` (a name from :data:`QP_SOLVERS` or ``"auto"``);
+    with ``row_residual`` (:attr:`SampledContraction.residual
+    <auv_lmpc.controllers.contraction.SampledContraction.residual>`) its Hessian carries
+    the sampled row's curvature (:meth:`QPIteration.solve`)."""
     name = resolve_qp_solver(solver, ocp.N)
     cls: type[CondensedQP | StageQP | SparseQP]
     if name in CONDENSED_SOLVERS:
@@ -523,7 +644,9 @@ def make_qp(
         cls = StageQP
     else:
         cls = SparseQP
-    return cls(ocp, name, options, shift=shift, compile_data=compile_data)
+    return cls(
+        ocp, name, options, shift=shift, compile_data=compile_data, row_residual=row_residual
+    )
 
 
 def compiled(fun: ca.Function) -> ca.Function:

@@ -30,12 +30,16 @@ from typing import Any, Literal
 import numpy as np
 
 from auv_lmpc.controllers.base import StepStatus
+from auv_lmpc.controllers.contraction import SAMPLED_TOL_ABS, SAMPLED_TOL_REL
 from auv_lmpc.controllers.guard import DeadlineClock, SolveOutcome, failed
 from auv_lmpc.controllers.lmpc_base import LMPCBase, LMPCProblem, StepProblem
 from auv_lmpc.controllers.merit import L1MeritLineSearch
 from auv_lmpc.controllers.qp import make_qp, resolve_qp_solver
 
 SolverMode = Literal["rti", "sqp"]
+ROW_ITERATIONS = 8
+"""SQP steps at most added to a real-time iteration whose first move fails the exact
+sampled row (:meth:`RealTimeLMPC._row_iterations`)."""
 
 
 class RealTimeLMPC(LMPCBase):
@@ -77,6 +81,13 @@ class RealTimeLMPC(LMPCBase):
     deadline_clock
         ``"cpu"`` (default) or ``"wall"``: what the deadline measures (see
         :class:`~auv_lmpc.controllers.lmpc_base.LMPCBase`).
+    row_curvature
+        With the sampled contraction (default ``True``): the QP's ``T_0`` block carries
+        the row's curvature weighted by its multiplier (:meth:`QPIteration.solve
+        <auv_lmpc.controllers.qp.QPIteration.solve>`), and a real-time iteration whose
+        first move fails the exact row continues with SQP steps
+        (:meth:`_row_iterations`). ``False``: the row linearised only, as before both were
+        built (kept for the comparison of ``scripts/sampled_row_report.py``).
 
     Examples
     --------
@@ -101,6 +112,7 @@ class RealTimeLMPC(LMPCBase):
         deadline: float | None = None,
         line_search: bool = True,
         deadline_clock: DeadlineClock = "cpu",
+        row_curvature: bool = True,
     ) -> None:
         if mode not in ("rti", "sqp"):
             raise ValueError(f"mode must be 'rti' or 'sqp', got {mode!r}")
@@ -115,9 +127,18 @@ class RealTimeLMPC(LMPCBase):
         self.qp_solver = resolve_qp_solver(qp_solver, problem.horizon)
         self.max_sqp_iterations = int(max_sqp_iterations)
         self.sqp_tol = float(sqp_tol)
+        # the sampled row's curvature in the QP's T_0 block (Lagrangian term, Gauss-Newton)
         self.qp = make_qp(
-            self.ocp, self.qp_solver, qp_options, shift=self._shift, compile_data=compile_qp_data
+            self.ocp,
+            self.qp_solver,
+            qp_options,
+            shift=self._shift,
+            compile_data=compile_qp_data,
+            row_residual=self.next_lyapunov.residual if self.sampled and row_curvature else None,
         )
+        self._row_weight = 0.0
+        self._curvature = self.qp.row_curvature
+        self.row_iterations = ROW_ITERATIONS if self._curvature else 0
         self.qp_data_compiled = bool(self.qp.compiled)
         self.globalise = bool(line_search)
         self.line_search = L1MeritLineSearch(self.ocp)
@@ -127,6 +148,45 @@ class RealTimeLMPC(LMPCBase):
         self._inv_scale = 1.0 / scale
 
     exact_sampled_row = False
+
+    def _forget(self) -> None:
+        """Drop the sampled row's multiplier (the next QP starts without its curvature)."""
+        self._row_weight = 0.0
+
+    def _qp(self, w_bar: np.ndarray, p: np.ndarray, shifted: bool = False) -> np.ndarray:
+        """One QP; with the sampled row, its curvature weighted by the row's multiplier
+        from the previous QP, which the answer's multiplier then replaces."""
+        if not self._curvature:
+            return self.qp(w_bar, p, shifted=shifted)
+        w, self._row_weight = self.qp.solve(w_bar, p, shifted=shifted, row_weight=self._row_weight)
+        return w
+
+    def _row_iterations(
+        self, problem: StepProblem, w: np.ndarray, tic: float
+    ) -> tuple[np.ndarray, int]:
+        """Continue a real-time iteration whose first move fails the exact sampled row
+        with full SQP steps from its answer (the dynamics and the row re-linearised at
+        it), until the row holds within the answer check's tolerance, the step converges
+        or :data:`ROW_ITERATIONS` QPs were added (or the deadline passed). The one QP
+        satisfies the row linearised at the shifted guess, and ``phi`` is convex, so a
+        long first move overshoots the row's true boundary. Returns the answer and the
+        QPs added."""
+        if not self.sampled or problem.x_ref is None:
+            return w, 0
+        tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * problem.row_scale
+        for extra in range(self.row_iterations):
+            T_0 = w[self._u0]
+            if self._predicted_next(problem, T_0) <= problem.V_next_aux + tol:
+                return w, extra
+            if self.clock() - tic > self.deadline_s:
+                return w, extra
+            p = self.row_parameters(problem, T_0)
+            w_qp = self._qp(w, p)
+            converged = float(np.max(np.abs(w_qp - w) * self._inv_scale)) <= self.sqp_tol
+            w = w_qp
+            if converged:
+                return w, extra + 1
+        return w, self.row_iterations
 
     def run_summary(self) -> dict[str, int | float | bool]:
         """Run-level record: whether the QP data ran compiled (``qp.compile``)."""
@@ -142,12 +202,12 @@ class RealTimeLMPC(LMPCBase):
         (any exception) is turned into a fallback by the guard around this call."""
         clock = self.clock
         tic = clock()
-        qp = self.qp
         if self.mode == "rti" and self._w is not None:
             # The shifted guess's first move is the previous solution's second one.
             p = self.row_parameters(problem, self._w[self._u_shift])
-            w = qp(self._w, p, shifted=True)
-            return SolveOutcome(w, True, "rti", 1, clock() - tic)
+            w = self._qp(self._w, p, shifted=True)
+            w, extra = self._row_iterations(problem, w, tic)
+            return SolveOutcome(w, True, "rti", 1 + extra, clock() - tic)
         w = self.initial_guess(problem)
         iterations = 0
         converged = False
@@ -157,7 +217,7 @@ class RealTimeLMPC(LMPCBase):
                 message = f"deadline: stopped after {iterations} QPs"
                 return failed(message, StepStatus.FALLBACK_DEADLINE, iterations, clock() - tic)
             p = self.row_parameters(problem, w[self._u0])
-            w_qp = qp(w, p)
+            w_qp = self._qp(w, p)
             iterations += 1
             if float(np.max(np.abs(w_qp - w) * self._inv_scale)) <= self.sqp_tol:
                 w, converged = w_qp, True

@@ -149,6 +149,8 @@ class MultipleShootingOCP:
         J = ca.SX(0)
         self._x_index: list[np.ndarray] = []
         self._u_index: list[np.ndarray] = []
+        self.contraction_index: int | None = None
+        """Index of the contraction row in ``g`` (``None`` without it)."""
         offset = 0
         for i in range(N):
             w += [Xs[i], Us[i]]
@@ -164,6 +166,7 @@ class MultipleShootingOCP:
             lbg.append(-limits.step)
             ubg.append(limits.step)
             if i == 0 and contraction:
+                self.contraction_index = sum(int(gi.numel()) for gi in g)
                 if contraction_row is None:
                     g.append(ca.dot(p_c, Us[0]) - p_d)
                 else:

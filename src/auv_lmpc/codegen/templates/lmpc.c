@@ -13,10 +13,13 @@
  *     contraction row c^T T_0 <= d: instantaneous (seed eq. 9f) c = B^T sigma / |B^T sigma|,
  *     d = c^T T_h; sampled (controllers/contraction.py) the row
  *     V(t+, F(x, T_bar)) + grad^T (T_0 - T_bar) <= V(t+, F(x, T_h)), linearised at each
- *     QP's linearisation point T_bar;
+ *     QP's linearisation point T_bar, its curvature in the QP's T_0 block weighted by the
+ *     row's multiplier from the previous QP (m->row_weight, QPIteration.solve);
  *  3. one QP at the shifted previous solution (lmpc_cg_iterate_shifted: QP data, DAQP and
- *     the map back to the decision vector in one generated call) or, without a previous
- *     solution, QPs to convergence from the auxiliary-law roll-out (lmpc_cg_iterate);
+ *     the map back to the decision vector in one generated call; sampled: followed by SQP
+ *     steps while its first move fails the exact row, RealTimeLMPC._row_iterations) or,
+ *     without a previous solution, QPs to convergence from the auxiliary-law roll-out
+ *     (lmpc_cg_iterate);
  *  4. the answer check (finite, limits within LIMIT_TOL; the instantaneous row within
  *     CONTRACTION_TOL, the sampled one evaluated exactly at the projected move within
  *     SAMPLED_TOL_ABS + SAMPLED_TOL_REL |grad|), then the first move projected exactly
@@ -66,6 +69,8 @@ static const double ATTAIN_TOL = @ATTAIN_TOL@;
 static const double KKT_TOL = @KKT_TOL@;
 static const int CONTRACTION = @CONTRACTION@;
 static const int SAMPLED = @SAMPLED@;            /* contraction = "sampled" */
+static const int ROW_CURVATURE = @ROW_CURVATURE@; /* the QP carries the sampled row's curvature */
+static const int ROW_ITERATIONS = @ROW_ITERATIONS@; /* SQP steps at most after a failing RTI */
 static const double SAMPLED_TOL_ABS = @SAMPLED_TOL_ABS@;
 static const double SAMPLED_TOL_REL = @SAMPLED_TOL_REL@;
 static const double LIMIT_TOL = @LIMIT_TOL@;
@@ -109,6 +114,36 @@ static void law_at(lmpc_memory* m, const double* z, double* law) {
 static void predict(lmpc_memory* m, const double* x, const double* T, double* x_next) {
     m->arg[2] = LMPC_OFFSET_FREE ? m->disturbance : 0;
     (void)call2(m, lmpc_cg_F, x, T, x_next);
+}
+
+/* One QP (lmpc_cg_iterate or lmpc_cg_iterate_shifted) at w with the parameters m->p; with
+ * the row's curvature its weight is m->row_weight, replaced by the answer's multiplier
+ * (QPIteration.solve). Returns the generated call's flag (nonzero: the QP failed). */
+static int iterate(lmpc_memory* m, int (*f)(const double**, double**, long long*, double*, int),
+                   const double* w, double* w_new) {
+    double weight = 0.0;
+    int flag;
+    if (!ROW_CURVATURE) return call2(m, f, w, m->p, w_new);
+    m->arg[0] = w;
+    m->arg[1] = m->p;
+    m->arg[2] = &m->row_weight;
+    m->res[0] = w_new;
+    m->res[1] = &weight;
+    flag = f(m->arg, m->res, m->iw, m->work, 0);
+    if (!flag) m->row_weight = weight;
+    return flag;
+}
+
+/* max |a - b| with the thrusts divided by their bound (the SQP step's scale), NaN if any */
+static double scaled_step(const double* a, const double* b) {
+    double step = 0.0;
+    int j;
+    for (j = 0; j < NW; j++) {
+        double dj = fabs(a[j] - b[j]);
+        if ((j % STAGE) >= NX && j < STAGE * NH) dj *= 1.0 / T_SCALE[(j % STAGE) - NX];
+        if (dj > step || isnan(dj)) step = dj;
+    }
+    return step;
 }
 
 /* V(t_{k+1}, F(x, T)) on the predictor and its gradient in T (SampledContraction.function). */
@@ -407,7 +442,8 @@ int lmpc_init_mem(lmpc_memory* m) {
     memset(p0, 0, sizeof(p0));
     /* Warm-up QP: DAQP allocates its workspace here, once; lmpc_step never allocates. */
     lmpc_daqp_iter_limit = 0;
-    (void)call2(m, lmpc_cg_iterate, w0, p0, m->w_new);
+    memcpy(m->p, p0, sizeof(p0));
+    (void)iterate(m, lmpc_cg_iterate, w0, m->w_new);
     lmpc_daqp_may_allocate = 0;
     if (!lmpc_daqp_ready()) return -1; /* every step would fall back to T_h */
     m->ready = 1;
@@ -420,6 +456,7 @@ int lmpc_reset_mem(lmpc_memory* m, double t0, const double x0[NX], const double 
     memcpy(m->T_prev, T_prev, NU * sizeof(double));
     memset(m->disturbance, 0, sizeof(m->disturbance));
     m->has_w = 0;
+    if (ROW_CURVATURE) m->row_weight = 0.0;
     /* the heading is unwrapped continuously from t = 0, as Reference does */
     m->psi_anchor_t = 0.0;
     m->psi_anchor = raw_heading(m, 0.0) + 0.0;
@@ -514,12 +551,30 @@ int lmpc_step_mem(lmpc_memory* m, double t, const double x[NX], lmpc_output* out
         iterations = 1;
         /* the shifted guess's first move is the previous solution's second one */
         if (SAMPLED) sampled_row(m, m->w + (NH > 1 ? STAGE : 0) + NX, out->V_next_aux);
-        if (call2(m, lmpc_cg_iterate_shifted, m->w, m->p, m->w_new)) {
+        if (iterate(m, lmpc_cg_iterate_shifted, m->w, m->w_new)) {
             qp_ok = 0;
             error = LMPC_ERR_QP;
         } else if (!all_finite(m->w_new, NW)) {
             qp_ok = 0;
             error = LMPC_ERR_NONFINITE_ANSWER;
+        }
+        /* RealTimeLMPC._row_iterations: full SQP steps while the exact row fails */
+        for (i = 0; qp_ok && i < ROW_ITERATIONS; i++) {
+            double tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * row_scale;
+            if (next_value(m, x, m->w_new + NX, x_ref1) <= out->V_next_aux + tol) break;
+            if (cpu_seconds(tic) > DEADLINE) break;
+            memcpy(m->w_try, m->w_new, NW * sizeof(double));
+            sampled_row(m, m->w_try + NX, out->V_next_aux);
+            if (iterate(m, lmpc_cg_iterate, m->w_try, m->w_new)) {
+                qp_ok = 0;
+                error = LMPC_ERR_QP;
+            } else if (!all_finite(m->w_new, NW)) {
+                qp_ok = 0;
+                error = LMPC_ERR_NONFINITE_ANSWER;
+            } else {
+                iterations++;
+                if (scaled_step(m->w_new, m->w_try) <= SQP_TOL) break;
+            }
         }
         if (!qp_ok) iterations = 0;
     } else if (qp_ok) {
@@ -562,7 +617,7 @@ int lmpc_step_mem(lmpc_memory* m, double t, const double x[NX], lmpc_output* out
                 break;
             }
             if (SAMPLED) sampled_row(m, m->w_try + NX, out->V_next_aux);
-            if (call2(m, lmpc_cg_iterate, m->w_try, m->p, m->w_new)) {
+            if (iterate(m, lmpc_cg_iterate, m->w_try, m->w_new)) {
                 qp_ok = 0;
                 error = LMPC_ERR_QP;
                 iterations = 0;
@@ -575,11 +630,7 @@ int lmpc_step_mem(lmpc_memory* m, double t, const double x[NX], lmpc_output* out
                 break;
             }
             iterations++;
-            for (j = 0; j < NW; j++) {
-                double dj = fabs(m->w_new[j] - m->w_try[j]);
-                if ((j % STAGE) >= NX && j < STAGE * NH) dj *= 1.0 / T_SCALE[(j % STAGE) - NX];
-                if (dj > step || isnan(dj)) step = dj;
-            }
+            step = scaled_step(m->w_new, m->w_try);
             if (step <= SQP_TOL) {
                 memcpy(m->w_try, m->w_new, NW * sizeof(double));
                 out->converged = 1;
@@ -626,6 +677,7 @@ int lmpc_step_mem(lmpc_memory* m, double t, const double x[NX], lmpc_output* out
     } else {
         memcpy(out->T, out->T_h, NU * sizeof(double));
         m->has_w = 0;
+        if (ROW_CURVATURE) m->row_weight = 0.0; /* RealTimeLMPC._forget */
     }
     out->V_next_pred = next_value(m, x, out->T, x_ref1);
     if (SAMPLED) {

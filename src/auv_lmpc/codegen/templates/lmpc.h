@@ -81,6 +81,8 @@ typedef struct {
     double* res[LMPC_SZ_RES];
     long long iw[LMPC_SZ_IW];
     double work[LMPC_SZ_W];
+    double row_weight;             /* the sampled row's multiplier from the last QP (J units;
+                                      last, so the other fields keep their offsets) */
 } lmpc_memory;
 
 /* The default instance (static memory). Returns 0 on success. */
