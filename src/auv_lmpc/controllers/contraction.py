@@ -15,8 +15,10 @@ counterpart).
 :class:`SampledContraction` holds, as CasADi functions built once, the predicted value
 ``phi(T) = V(t_{k+1}, F(x_k, T))`` with its gradient in ``T`` (for the answer check and
 for the linearised row of the real-time iteration and SQP modes,
-``grad(T_bar)^T (T_0 - T_bar) <= phi(T_h) - phi(T_bar)``), and the symbolic row on the
-OCP's ``X_1`` for the exact (IPOPT) mode.
+``grad(T_bar)^T (T_0 - T_bar) <= phi(T_h) - phi(T_bar)``), the residual ``r`` of
+``V = 1/2 |r|^2`` with its Jacobian (for the row's Gauss–Newton curvature in those modes'
+QPs, :func:`row_curvature`), and the symbolic row on the OCP's ``X_1`` for the exact
+(IPOPT) mode.
 
 Examples
 --------

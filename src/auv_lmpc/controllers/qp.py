@@ -30,6 +30,15 @@ Three layouts of the same QP (``docs/performance.md`` has the measurements):
 Each is built once into a single CasADi function ``w_new = iterate(w̄, p)`` (QP data,
 conic solve and the map back to the OCP's ``w``), so a real-time iteration costs one
 call from Python (on bound buffers, :mod:`auv_lmpc.casadi_buffer`).
+
+With the sampled contraction row (built with ``row_residual``) the row is the one
+nonlinear constraint the QP linearises, and its curvature belongs in the SQP step's
+Lagrangian Hessian: every layout adds ``mu/2 (T_0 - T̄_0)^T J^T J (T_0 - T̄_0)``
+(:func:`~auv_lmpc.controllers.contraction.row_curvature`, Gauss–Newton, positive
+semidefinite) to its ``T_0`` block and linear term, ``mu`` the row's multiplier from the
+previous QP, and returns the answer's multiplier with it: ``(w_new, mu_next) =
+iterate(w̄, p, mu)`` (:meth:`QPIteration.solve`). The instantaneous row is linear in
+``T_0``: its QP has no such term and keeps the two-argument form.
 """
 
 from __future__ import annotations
