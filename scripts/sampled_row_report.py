@@ -22,8 +22,13 @@ thrust of every step: the smallest ratio ``lambda_2 / lambda_max`` of the exact 
 ``phi`` strictly convex on ``range(B^T)``) and the relative difference ``|H - J^T J| / |H|``
 of the Gauss–Newton form the QP uses (median, 90th percentile, maximum).
 
-Run: ``python scripts/sampled_row_report.py [--json FILE | --hessian]`` (about a minute
-on an idle machine; ``rti-c`` compiles each configuration once, into the user cache).
+With ``--row-iterations K1,K2,...`` it runs ``rti`` with at most ``K`` SQP steps after a
+real-time iteration whose first move fails the exact row (``ROW_ITERATIONS``, 8 by
+default; 0: the curvature in the QP only) and prints the same rows per ``K``.
+
+Run: ``python scripts/sampled_row_report.py [--json FILE | --hessian | --row-iterations
+0,4,6,8]`` (about a minute on an idle machine; ``rti-c`` compiles each configuration once,
+into the user cache).
 """
 
 from __future__ import annotations
@@ -55,11 +60,16 @@ TRANSIENT_S = 5.0
 
 
 def controller(sc: Scenario, mode: str) -> Any:
-    """The scenario's LMPC in ``mode`` (``/linear``: without the row's curvature)."""
+    """The scenario's LMPC in ``mode`` (``/linear``: without the row's curvature;
+    ``/K``: at most ``K`` SQP steps after a real-time iteration)."""
     solver, _, variant = mode.partition("/")
     sc = sc.replace(**{"controller.solver": solver})
     ref = sc.build_reference()
     ctrl = sc.build_controller(ref)
+    if variant.isdigit():
+        assert isinstance(ctrl, RealTimeLMPC)
+        ctrl.row_iterations = int(variant)
+        return ctrl
     if variant != "linear":
         return ctrl
     cfg = sc.controller
@@ -140,12 +150,14 @@ def main(argv: list[str]) -> int:
         for name, extra in CASES:
             print(json.dumps(hessian_check(name, extra)), flush=True)
         return 0
+    modes = [m for m in MODES if m != "rti-c" or find_compiler() is not None]
     if argv[:1] == ["--json"] and len(argv) == 2:
         out = argv[1]
+    elif argv[:1] == ["--row-iterations"] and len(argv) == 2:
+        modes = [f"rti/{int(k)}" for k in argv[1].split(",")]
     elif argv:
         print(__doc__)
         return 2
-    modes = [m for m in MODES if m != "rti-c" or find_compiler() is not None]
     rows = []
     header = f"{'scenario':14} {'mode':11} {'fallbacks':>9} {'<5 s':>5} {'IAE m s':>8}"
     header += f" {'QPs':>5} {'max':>4} {'ms mean':>8} {'median':>7}"
