@@ -172,14 +172,27 @@ def _t5s_proven(dir_: Path, case: str) -> str:
         return "none ([H1], [H2] estimated)"
     data = _read(path)
     proof = data[0] if isinstance(data, list) else data
-    closes = sorted(float(r["delta"]) for r in proof["rows"] if r["closes"])
-    best = proof.get("largest_delta_that_closes_s")
+    closes = sorted(
+        ((float(r["delta"]), float(r["V_invariant"])) for r in proof["rows"] if r["closes"]),
+        key=lambda dv: (-dv[1], dv[0]),
+    )
     if not closes:
         return f"none of {', '.join(_g(float(r['delta'])) for r in proof['rows'])} s"
-    return (
-        "$\\delta$ = " + ", ".join(_g(d) for d in closes) + f" s, up to {_g(best)} s"
-        f" (on $\\rho$ = {_g(proof['rho_top'])})"
-    )
+    # the periods grouped by the largest level proven invariant at each (a sub-level at the
+    # longer ones), then the bisected largest period and its level
+    groups: dict[float, list[float]] = {}
+    for d, v in closes:
+        groups.setdefault(v, []).append(d)
+    parts = [
+        ", ".join(_g(d) for d in sorted(ds)) + f" s on $V \\le$ {_g(v)}"
+        if k == 0
+        else ", ".join(_g(d) for d in sorted(ds)) + f" s on {_g(v)}"
+        for k, (v, ds) in enumerate(groups.items())
+    ]
+    best = proof.get("largest_delta_that_closes_s")
+    st = proof.get("largest_delta_statement") or {}
+    tail = f", up to {_g(best)} s on {_g(st['V_invariant'])}" if best and st else ""
+    return "$\\delta$ = " + ", ".join(parts) + tail + " ([H1], [H2] by interval bounds, §7.3)"
 
 
 def _every_rise(dir_: Path, case: str) -> str:

@@ -3,21 +3,23 @@
 For ``case1-sampled`` and ``case2-sampled`` (certificate gains, the scenario's rate limit
 ``Delta T = 1000 delta`` N and its predictor, one RK4 step per sample at every period
 listed) on a proven attainable level (the certified levels of §7.4 before its final
-bisection, 25.24 and 20.85, each below the final ``rho_cert``), this prints for each period
+bisection, 25.24 and 20.85, each below the final ``rho_cert``; with ``--roa FILE`` the
+certified level read from a ``roa.json`` / ``certify.json``, see ``_levels.py``), this prints
+for each period
 of ``sampled_proof.DELTAS``: the proven predictor error ``eps_F`` ([H1]), the proven one-step
 bound ``g`` at a few ``W`` ([H2]), whether [T5s] closes and on which level, the proven
 no-rise level and ultimate bound; then the largest period at which it closes (bisected
 between the listed periods). ``--json FILE`` also writes everything (the branch-and-bound
 results of every bound included).
 
-Run: ``python scripts/sampled_proof_report.py [NAME ...] [--json FILE]`` (about two minutes
-per scenario on an idle machine).
+Run: ``python scripts/sampled_proof_report.py [NAME ...] [--json FILE] [--roa FILE]`` (about
+two minutes of CPU per scenario; far longer in wall time on a loaded machine).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 import time
 from typing import Any
 
@@ -37,14 +39,14 @@ SETTINGS = ProofSettings(
 only guard against a stalled machine, so the numbers do not depend on the machine's load)."""
 
 
-def report(name: str) -> dict[str, Any]:
-    """The proof for one scenario (module docstring)."""
+def report(name: str, rho: float | None = None) -> dict[str, Any]:
+    """The proof for one scenario (module docstring) on ``rho`` (default :data:`LEVELS`)."""
     tic = time.perf_counter()
     sc = load_scenario(name)
     _, sets = scenario_level_sets(sc, "the sampled-data theorem is proven")
     out = prove_sampled(
         sets,
-        rho_top=LEVELS[name],
+        rho_top=LEVELS[name] if rho is None else float(rho),
         t_end=sc.duration,
         settings=SETTINGS,
         substeps=lambda d: rk4_substeps_for(sets.params, d, sets.thrust_max),
@@ -91,23 +93,35 @@ def print_table(out: dict[str, Any]) -> None:
     print(f"  ({out['seconds']:.0f} s)")
 
 
-def main(argv: list[str]) -> None:
+def main() -> None:
     """Print the table of every scenario named (both by default)."""
-    path = None
-    if "--json" in argv:
-        i = argv.index("--json")
-        path = argv[i + 1]
-        argv = argv[:i] + argv[i + 2 :]
-    names = argv or list(LEVELS)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("names", nargs="*", default=list(LEVELS))
+    parser.add_argument("--json", default=None, help="write everything to this file")
+    parser.add_argument(
+        "--roa",
+        default=None,
+        help="roa.json or certify.json to read the certified level from ({name} is replaced"
+        " by the scenario); default: the proven levels of LEVELS",
+    )
+    args = parser.parse_args()
+    unknown = [n for n in args.names if n not in LEVELS]
+    if unknown and args.roa is None:
+        parser.error(f"{', '.join(unknown)}: no proven level stored here; pass --roa FILE")
     results = []
-    for name in names:
-        out = report(name)
+    for name in args.names:
+        rho = None
+        if args.roa is not None:
+            from _levels import certified_level
+
+            rho = certified_level(name, args)["rho_cert"]
+        out = report(name, rho)
         print_table(out)
         results.append(out)
-    if path:
-        with open(path, "w", encoding="utf-8") as fh:
-            json.dump(results, fh, indent=1, default=float)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(results if len(results) > 1 else results[0], fh, indent=1, default=float)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()
