@@ -126,8 +126,10 @@ def test_predictor_error_bound_covers_the_realised_error(proof_setup) -> None:  
 
 def test_held_step_bound_holds_and_needs_its_zoh_term(proof_setup) -> None:  # type: ignore[no-untyped-def]
     """``W(t + delta, Phi(x, T_h)) <= e^{-gamma delta} W + c_s F0 I / sqrt 2`` at random
-    points of the set and at the reference itself; without the zero-order-hold term the
-    bound fails at the reference (where ``W = 0`` but the held step leaves an error)."""
+    points of the set and at the reference itself, and the predictor's one-step map
+    ``|Z_t(w)| = W(t + delta, F(x, T_h))`` within that plus ``eps_F`` ([H2] as [T5s] uses it);
+    without the zero-order-hold term the bound fails at the reference (where ``W = 0`` but
+    the held step leaves an error)."""
     sets, pred = proof_setup
     P, rng = sets.params, np.random.default_rng(11)
     gamma = decay_rate(P, sets.law.gains)
@@ -142,13 +144,19 @@ def test_held_step_bound_holds_and_needs_its_zoh_term(proof_setup) -> None:  # t
     for t in np.linspace(0.5, T_END - 0.5, 6):
         ref = sets.reference.evaluate([t, t + DELTA])
         points.append((ref, sets.state(np.zeros(3), np.zeros(3), ref)))
+    eps_F = predictor_error_bound(
+        sets, rho=RHO, delta=DELTA, t_end=T_END, max_boxes=1500
+    ).eps_predictor
     broken = 0
     for ref, x in points:
         law = sets.law.evaluate(x, ref, 0)
         W0 = np.sqrt(law.V)
-        W1 = np.sqrt(pred.value_at_state(_flow(P, x, P.B_pinv @ law.tau, DELTA), ref.state[1]))
+        T_h = P.B_pinv @ law.tau
+        W1 = np.sqrt(pred.value_at_state(_flow(P, x, T_h, DELTA), ref.state[1]))
+        Z = np.sqrt(max(pred.value(x, T_h, ref.state[1])[0], 0.0))
         lam = np.exp(-gamma * DELTA)
         assert lam * W0 + offset >= W1
+        assert lam * W0 + offset + eps_F >= Z
         broken += int(lam * W0 < W1)
     assert broken >= 6  # every reference point at least
 
