@@ -167,10 +167,11 @@ def test_save_and_load_run_round_trip(short_run: al.RunResult, tmp_path: Path) -
     assert isinstance(back.plot("control_input"), Figure)
     with pytest.raises(al.ScenarioError, match="not a run folder"):
         al.load_run(tmp_path)
-    from auv_lmpc.output_folder import OutputFolderError
-
-    with pytest.raises(OutputFolderError):
-        short_run.save(tmp_path / "run")  # never mixes two runs
+    # never mixes two runs; the refusal names the folder and the Python way to replace it
+    target = str(tmp_path / "run")
+    with pytest.raises(al.OutputFolderError, match="overwrite=True") as refused:
+        short_run.save(target)
+    assert target in str(refused.value) and "--overwrite" not in str(refused.value)
     assert short_run.save(tmp_path / "run", overwrite=True)
 
 

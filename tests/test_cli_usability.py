@@ -129,3 +129,117 @@ def test_kinematic_summary_labels_its_inputs(tmp_path):
     assert code == 0, output
     assert "peak |input|" in output and "m/s" in output and "rad/s" in output
     assert "peak |thrust|" not in output
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        # a negative seed reached NumPy's SeedSequence: a traceback, exit 1
+        (["fallbacks", "--scenarios", "1", "--seed", "-1"], ("--seed",)),
+        (["roa", "case1", "--samples", "0", "--seed", "-1"], ("--seed",)),
+        (["certify", "case1", "--seed", "-1"], ("--seed",)),
+        (["consistency", "case1-current-ekf", "--first-seed", "-1"], ("--first-seed",)),
+        # the message named an option that does not exist (--n-points)
+        (["certify", "case1", "--points", "0"], ("--points",)),
+        # a settling time that leaves no instant made every NEES figure NaN, exit 0
+        (["consistency", "case1-current-ekf", "--settle", "nan"], ("--settle",)),
+        (
+            ["consistency", "case1-current-ekf", "--duration", "3", "--settle", "5"],
+            ("--settle", "(3 s)"),
+        ),
+    ],
+)
+def test_analysis_options_out_of_range_are_exit_2(tmp_path, args, needles):
+    out = [] if args[0] == "fallbacks" else ["--out", str(tmp_path / "o")]
+    result = runner.invoke(app, [*args, *out])
+    _clean_error(result.exit_code, result.output, *needles)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        # the filter squared 1e300 (OverflowError, a traceback)
+        (
+            ["case1-current-ekf", "--set", "estimator.current_rate_std=1e300"],
+            ("estimator.current_rate_std", "less than or equal to"),
+        ),
+        # a command limit of 1e300 m/s ran (and overflowed in the law's products)
+        (
+            ["case1-kinematic", "--set", "controller.speed_max=1e300"],
+            ("controller.speed_max", "less than or equal to 20"),
+        ),
+        (
+            ["case1-kinematic", "--set", "controller.gains.xi1=1e300"],
+            ("controller.gains.xi1", "less than or equal to"),
+        ),
+        # a fixed-length array one entry short: "controller.P.1: required key is missing"
+        (
+            ["case1-kinematic", "--set", "controller.P=[1]"],
+            ("controller.P: needs 3 entries, 1 given",),
+        ),
+        # switching the kind by --set: every other key was "unknown", with no way out named
+        (
+            ["case1", "--set", "controller.kind=pid"],
+            (
+                "controller.horizon: not a setting of controller.kind = 'pid'",
+                "auv-lmpc compare case1 --controllers pid",
+            ),
+        ),
+    ],
+)
+def test_implausible_settings_name_the_field(tmp_path, args, needles):
+    result = runner.invoke(app, ["run", *args, "--out", str(tmp_path / "o")])
+    _clean_error(result.exit_code, result.output, *needles)
+    assert not (tmp_path / "o").exists(), "the run should not start"
+
+
+def test_commands_without_overwrite_do_not_suggest_it(tmp_path):
+    used = tmp_path / "used"
+    used.mkdir()
+    (used / "notes.txt").write_text("mine")
+    campaign = tmp_path / "c.toml"
+    campaign.write_text(
+        'name = "c"\nbase = "case1"\nsamples = 2\ncontrollers = ["pid"]\nduration = 1.0\n'
+        '[vary]\n"plant.hydrodynamic_factor" = { uniform = [0.9, 1.1] }\n'
+    )
+    for args in (["campaign", str(campaign)], ["codegen", "case1", "--no-build"]):
+        result = runner.invoke(app, [*args, "--out", str(used)])
+        _clean_error(result.exit_code, result.output, "exists and is not empty")
+        if args[0] == "campaign":
+            assert "--overwrite" not in result.output, result.output
+    assert [p.name for p in used.iterdir()] == ["notes.txt"]
+
+
+def test_a_failed_codegen_leaves_no_package_folder(tmp_path, monkeypatch):
+    from auv_lmpc.codegen import generate
+
+    def half_written(problem, out_dir, **_):
+        (Path(out_dir) / "lmpc.c").write_text("/* half */")
+        raise generate.CodegenError("the C compiler failed")
+
+    monkeypatch.setattr(generate, "write_package", half_written)
+    out = tmp_path / "pkg"
+    result = runner.invoke(app, ["codegen", "case1", "--no-build", "--out", str(out)])
+    _clean_error(result.exit_code, result.output, "the C compiler failed")
+    assert list(tmp_path.iterdir()) == [], "neither the package nor its staging folder is left"
+
+
+def test_quiet_prints_only_where_the_outputs_went(tmp_path):
+    out = tmp_path / "o"
+    args = ["compare", "case1", "--controllers", "pid", "--set", "duration=0.4", "--out", str(out)]
+    result = runner.invoke(app, ["--quiet", *args])
+    assert result.exit_code == 0, result.output
+    assert result.output.split() == [
+        "report",
+        "written",
+        "to",
+        f"{out}/report.md",
+        "(and",
+        "report.html)",
+    ]
+
+
+def test_check_takes_set_like_run(tmp_path):
+    result = runner.invoke(app, ["check", "case1", "--set", "controller.thrust_max=60"])
+    _clean_error(result.exit_code, result.output, "not feasible", "allow-infeasible-reference")

@@ -46,6 +46,7 @@ from auv_lmpc.feasibility import (
 )
 from auv_lmpc.level_sets import BacksteppingLevelSets, scenario_level_sets
 from auv_lmpc.limits import InputLimits
+from auv_lmpc.output_folder import OutputFolderError
 from auv_lmpc.plant import integrate_hold
 from auv_lmpc.rate_tube import TubeSettings, tube_certificate
 from auv_lmpc.roa_certificate import CertifiedLevel
@@ -74,6 +75,7 @@ __all__ = [
     "ControlStep",
     "Controller",
     "InputLimits",
+    "OutputFolderError",
     "Prediction",
     "RunResult",
     "Scenario",

@@ -3,6 +3,7 @@ Monte-Carlo consistency test)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -12,6 +13,8 @@ from rich.table import Table
 
 from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.cli_common import (
+    EXIT_USER_ERROR,
+    QUIET,
     CertificateBoxesOption,
     CertificateCellSecondsOption,
     CertificateHeadingCellsOption,
@@ -25,6 +28,7 @@ from auv_lmpc.cli_common import (
     load_or_exit,
     out_option,
     output_folder,
+    print_error,
     progress_bar,
     staged_outputs,
     track,
@@ -112,7 +116,8 @@ def roa(
         ("converged inside the certified level", f"{conv_cert} / {n_cert}"),
     ):
         table.add_row(name, value)
-    console.print(table)
+    if not QUIET["on"]:
+        console.print(table)
     written_to("outputs", out_dir)
 
 
@@ -121,7 +126,9 @@ def consistency(
         str, typer.Argument(help="Built-in scenario name or TOML path with [sensors] and an EKF.")
     ],
     seeds: Annotated[int, typer.Option("--seeds", help="Runs (sensor seeds).")] = 50,
-    first_seed: Annotated[int, typer.Option("--first-seed", help="First sensor seed.")] = 0,
+    first_seed: Annotated[
+        int, typer.Option("--first-seed", min=0, help="First sensor seed (>= 0).")
+    ] = 0,
     duration: Annotated[
         float | None, typer.Option("--duration", help="Run length (s; default: the scenario's).")
     ] = None,
@@ -146,12 +153,18 @@ def consistency(
     with user_errors(scenario):
         if duration is not None:
             sc = type(sc).model_validate({**sc.model_dump(), "duration": duration})
-        with progress_bar("runs") as progress:
-            on_run = track(progress, f"{sc.name}: seeds", seeds)
-            result = monte_carlo(
-                sc, seeds=seeds, first_seed=first_seed, settle=settle,
-                draw_prior=not common_prior, on_run=lambda i: on_run(i, seeds),
-            )  # fmt: skip
+    if not (math.isfinite(settle) and 0.0 <= settle < sc.duration):
+        print_error(
+            f"--settle must be a number of seconds from 0 to below the run's duration"
+            f" ({sc.duration:g} s), got {settle!r}: the verdict counts the instants after it"
+        )
+        raise typer.Exit(EXIT_USER_ERROR)
+    with user_errors(scenario), progress_bar("runs") as progress:
+        on_run = track(progress, f"{sc.name}: seeds", seeds)
+        result = monte_carlo(
+            sc, seeds=seeds, first_seed=first_seed, settle=settle,
+            draw_prior=not common_prior, on_run=lambda i: on_run(i, seeds),
+        )  # fmt: skip
     summary = result.summary()
     with staged_outputs(out_dir, "consistency", summary, overwrite=overwrite) as staging:
         plot_nees(result, staging / "nees.png")
@@ -185,5 +198,6 @@ def consistency(
             f"{fig['time_average']:.2f}; {100 * fig['inside']:.0f} / {100 * fig['above']:.0f}"
             f" / {100 * fig['below']:.0f} %",
         )
-    console.print(table)
+    if not QUIET["on"]:
+        console.print(table)
     written_to("outputs", out_dir)

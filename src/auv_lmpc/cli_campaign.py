@@ -9,11 +9,13 @@ from typing import Annotated, Any
 
 import typer
 from pydantic import ValidationError
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from auv_lmpc.cli_common import (
     EXIT_USER_ERROR,
+    QUIET,
     _fmt,
     check_output_path,
     console,
@@ -70,7 +72,7 @@ def campaign(
         raise typer.Exit(EXIT_USER_ERROR) from None
     out_dir = resume if resume is not None else (out or default_out_dir(config.name))
     if resume is None:
-        check_output_path(out_dir)
+        check_output_path(out_dir, overwrite_hint=None)
     elif not (resume / "campaign.toml").is_file():
         print_error(f"--resume {str(resume)!r}: no campaign.toml there; give a campaign folder")
         raise typer.Exit(EXIT_USER_ERROR)
@@ -83,7 +85,7 @@ def campaign(
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     ]
-    with Progress(*columns, console=console) as progress:
+    with Progress(*columns, console=console, disable=QUIET["on"]) as progress:
         task = progress.add_task(config.name, total=None, rate="", failures=0)
         start: list[tuple[float, int]] = []
 
@@ -124,10 +126,11 @@ def campaign(
             _fmt(iae.get("p90"), " m·s"),
             str(s["errors"]),
         )
-    console.print(table)
+    if not QUIET["on"]:
+        console.print(table)
     console.print(
         f"{result.runs_executed} runs in {result.wall_time_s:.1f} s on {result.workers}; "
-        f"outputs written to [bold]{out_dir}[/bold]",
+        f"outputs written to [bold]{escape(str(out_dir))}[/bold]",
         highlight=False,
     )
 

@@ -16,6 +16,7 @@ from rich.table import Table
 from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.certify import CertifySettings, certify_scenario
 from auv_lmpc.cli_common import (
+    QUIET,
     CertificateBoxesOption,
     CertificateCellSecondsOption,
     CertificateHeadingCellsOption,
@@ -39,7 +40,7 @@ def certify(
     scenario: LMPCScenarioArgument,
     out: Annotated[Path | None, out_option("runs/NAME-certify-TIME")] = None,
     points: Annotated[
-        int, typer.Option("--points", help="Sampled points per reference time (H2).")
+        int, typer.Option("--points", min=1, help="Sampled points per reference time (H2).")
     ] = 150,
     seed: SeedOption = 0,
     certificate_seconds: CertificateSecondsOption = 120.0,
@@ -178,7 +179,8 @@ def certify(
         rows.append((f"{mode}: solve time sampled / instantaneous", _fmt(ratio)))
     for name, value in rows:
         table.add_row(name, value)
-    console.print(table)
+    if not QUIET["on"]:
+        console.print(table)
     written_to("outputs", out_dir)
 
 

@@ -90,20 +90,26 @@ def print_error(message: str) -> None:
 
 
 def check_output_path(
-    path: Path, option: str = "--out", *, is_file: bool = False, overwrite: bool = False
+    path: Path,
+    option: str = "--out",
+    *,
+    is_file: bool = False,
+    overwrite: bool = False,
+    overwrite_hint: str | None = "--overwrite",
 ) -> None:
     """Exit with code 2 before any work if ``path`` cannot be written.
 
     ``path`` is a folder (``is_file=False``: it may exist if it is empty, or, with
     ``overwrite``, an earlier output folder) or a file (an existing file may be replaced,
     a folder may not); every component's name must fit the file system and the nearest
-    existing ancestor must be a writable folder.
+    existing ancestor must be a writable folder. ``overwrite_hint`` names the option that
+    replaces an earlier output folder (``None``: the command has none).
     """
     try:
         if is_file:
             check_writable_path(path, is_file=True)
         else:
-            OutputFolder(path, overwrite=overwrite).check()
+            OutputFolder(path, overwrite=overwrite, overwrite_hint=overwrite_hint).check()
     except OutputFolderError as exc:
         print_error(f"{option} {str(path)!r} {exc}")
         raise typer.Exit(EXIT_USER_ERROR) from None
@@ -208,7 +214,19 @@ def load_or_exit(
         scenario = load_scenario(source)
         changes = parse_overrides(overrides)
         if changes:
-            scenario = scenario.replace(**changes)
+            try:
+                scenario = scenario.replace(**changes)
+            except ValidationError as exc:
+                if "controller.kind" not in changes:
+                    raise
+                print_error(
+                    format_validation_error(source, exc) + "\n  --set controller.kind keeps"
+                    " the scenario's other [controller] settings; to fly another kind on this"
+                    f" scenario run `auv-lmpc compare {source} --controllers"
+                    f" {changes['controller.kind']}`, or write that kind's [controller] table"
+                    " in a scenario file (`auv-lmpc show NAME` prints a template)"
+                )
+                raise typer.Exit(EXIT_USER_ERROR) from None
         reference = scenario.build_reference()
         scenario.controller_limits()
         if not scenario.is_kinematic:
@@ -238,7 +256,7 @@ def progress_bar(unit: str = "steps", *, remaining: bool = False) -> Progress:
     ]
     if remaining:
         columns.append(TimeRemainingColumn())
-    return Progress(*columns, console=console)
+    return Progress(*columns, console=console, disable=QUIET["on"])
 
 
 def track(progress: Progress, label: str, total: int | None = None) -> Callable[[int, int], None]:
@@ -315,7 +333,7 @@ ScenarioArgument = Annotated[str, typer.Argument(help="Built-in scenario name or
 LMPCScenarioArgument = Annotated[
     str, typer.Argument(help="Built-in scenario name or TOML path (kind = 'lmpc').")
 ]
-SeedOption = Annotated[int, typer.Option("--seed", help="Random seed.")]
+SeedOption = Annotated[int, typer.Option("--seed", min=0, help="Random seed (>= 0).")]
 CertificateSecondsOption = Annotated[
     float,
     typer.Option(

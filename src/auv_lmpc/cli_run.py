@@ -41,11 +41,12 @@ from auv_lmpc.scenario import (
 
 def check(
     scenario: ScenarioArgument,
+    settings: SetOption = None,
 ) -> None:
     """Check, without running, that the vehicle can fly the scenario's reference: the
     thrust (or speed and yaw rate) perfect tracking needs, as a fraction of the limits.
     Exit code 2 if it cannot (the reason and the fix are printed)."""
-    sc = load_or_exit(scenario, allow_infeasible_reference=True)
+    sc = load_or_exit(scenario, settings, allow_infeasible_reference=True)
     with user_errors(scenario):
         reports = check_reference(sc)
     table = Table(title=escape(f"{sc.name}: reference feasibility"), header_style="bold")

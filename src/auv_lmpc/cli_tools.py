@@ -206,7 +206,7 @@ def _bench_campaign(json_file: Path | None) -> None:
     if json_file is not None:
         with writing(json_file, "--json"):
             write_file_atomic(json_file, json.dumps(report, indent=2) + "\n")
-        console.print(f"results written to [bold]{json_file}[/bold]")
+        written_to("results", json_file)
 
 
 cache_app = typer.Typer(
@@ -253,7 +253,9 @@ def fallbacks(
     scenarios: Annotated[
         int, typer.Option("--scenarios", min=1, max=1000, help="Randomized scenarios.")
     ] = 20,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the scenario generator.")] = 0,
+    seed: Annotated[
+        int, typer.Option("--seed", min=0, help="Seed of the scenario generator (>= 0).")
+    ] = 0,
     duration: Annotated[
         float, typer.Option("--duration", min=0.2, max=600.0, help="Seconds per run.")
     ] = 20.0,

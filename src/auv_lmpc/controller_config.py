@@ -36,6 +36,8 @@ from auv_lmpc.kinematic import KinematicGains, KinematicLaw
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference
 from auv_lmpc.scenario_bounds import (
+    MAX_SPEED,
+    MAX_YAW_RATE,
     Acceleration,
     SamplingPeriod,
     ScenarioError,
@@ -49,6 +51,8 @@ from auv_lmpc.vehicle import VehicleParams
 
 _STRICT = ConfigDict(frozen=True, extra="forbid")
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+CommandSpeed = Annotated[float, Field(gt=0, le=MAX_SPEED, allow_inf_nan=False)]
+CommandYawRate = Annotated[float, Field(gt=0, le=MAX_YAW_RATE, allow_inf_nan=False)]
 Deadline = Annotated[
     PositiveFloat | None,
     Field(
@@ -541,8 +545,8 @@ class KinematicLMPCConfig(_VelocityCommands, BaseModel):
         default=(1.0, 1.0), description="weights on u_e1 (m/s), u_e2 (rad/s)"
     )
     P: tuple[Weight, Weight, Weight] = (100.0, 100.0, 10.0)
-    speed_max: PositiveFloat = Field(default=1.5, description="|v| limit, m/s")
-    yaw_rate_max: PositiveFloat = Field(default=2.0, description="|w| limit, rad/s")
+    speed_max: CommandSpeed = Field(default=1.5, description="|v| limit, m/s")
+    yaw_rate_max: CommandYawRate = Field(default=2.0, description="|w| limit, rad/s")
     acceleration_max: Acceleration = Field(
         default=1.0, description="|dv/dt| limit, m/s^2; per step: value * sampling_period"
     )
@@ -587,8 +591,8 @@ class LOSConfig(_VelocityCommands, BaseModel):
     kind: Literal["los-pid"] = "los-pid"
     sampling_period: SamplingPeriod = 0.2
     gains: LOSGains = LOSGains()
-    speed_max: PositiveFloat = Field(default=1.5, description="|u_c| limit, m/s")
-    yaw_rate_max: PositiveFloat = Field(default=2.0, description="|r_c| limit, rad/s")
+    speed_max: CommandSpeed = Field(default=1.5, description="|u_c| limit, m/s")
+    yaw_rate_max: CommandYawRate = Field(default=2.0, description="|r_c| limit, rad/s")
     acceleration_max: Acceleration = Field(
         default=1.0, description="|du_c/dt| limit, m/s^2; per step: value * sampling_period"
     )

@@ -8,8 +8,10 @@ an underactuated one and names the controller that works.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -332,15 +334,26 @@ def independent_rows(B: np.ndarray) -> list[int]:
 
 
 def check_reference(
-    scenario: Scenario, reference: Reference | None = None
+    scenario: Scenario | str | Path | Mapping[str, Any], reference: Reference | None = None
 ) -> tuple[FeasibilityReport, ...]:
     """Every feasibility report of ``scenario``'s reference, over ``[0, duration]``.
 
-    The kinematic LMPC (on the kinematic vehicle or as the cascade's outer loop) is
-    checked against its command limits; a thrust-commanding controller, and the
-    cascade's velocity loop, against the thrust box (with the scenario's current and
-    external force; the nominal model).
+    ``scenario`` is a :class:`~auv_lmpc.scenario.Scenario` or, as for
+    :func:`auv_lmpc.run`, anything :func:`~auv_lmpc.scenario.load_scenario` takes (a
+    built-in name, a file path, TOML text, a dict). The kinematic LMPC (on the kinematic
+    vehicle or as the cascade's outer loop) is checked against its command limits; a
+    thrust-commanding controller, and the cascade's velocity loop, against the thrust box
+    (with the scenario's current and external force; the nominal model).
+
+    Examples
+    --------
+    >>> [r.kind for r in check_reference("case1")]
+    ['thrust', 'thrust_rate']
     """
+    if isinstance(scenario, str | Path | Mapping):
+        from auv_lmpc.scenario import load_scenario
+
+        scenario = load_scenario(scenario)
     ref = reference if reference is not None else scenario.build_reference()
     delta = scenario.controller.sampling_period
     t = np.arange(0.0, scenario.duration + 1e-9, min(CHECK_STEP, delta))

@@ -141,7 +141,7 @@ def describe_validation_error(
     missing tag lists them. A whole-model error whose message starts with a field name
     (``"duration must ..."``) is filed under that field.
     """
-    lines = []
+    lines: list[str] = []
     for err in exc.errors():
         raw = [str(p) for p in err["loc"]]
         loc = [p for i, p in enumerate(raw) if not (i == 1 and p in kinds)]
@@ -159,16 +159,52 @@ def describe_validation_error(
             tag = (err.get("ctx") or {}).get("tag")
             msg = f"unknown {loc[-1] if loc else ''} kind {str(tag)!r}; use one of: {kind_list}"
         elif err["type"] == "extra_forbidden":
+            owners = _other_kinds_with(root, raw, kinds)
             near = nearest_key(raw[-1], valid_keys(root, raw[:-1]))
-            hint = f"did you mean `{near}`? " if near is not None else ""
-            msg = f"unknown key; {hint}(remove it or check its spelling)"
+            if owners:
+                msg = (
+                    f"not a setting of {raw[0]}.kind = {raw[1]!r} (only of"
+                    f" {', '.join(repr(k) for k in owners)}); remove it or change the kind"
+                )
+            elif near is not None:
+                msg = f"unknown key; did you mean `{near}`? (remove it or check its spelling)"
+            else:
+                msg = "unknown key (remove it or check its spelling)"
+        elif (
+            err["type"] == "missing"
+            and loc
+            and loc[-1].isdigit()
+            and isinstance(err.get("input"), list | tuple)
+        ):  # an entry of a fixed-length array
+            field = ".".join(loc[:-1])
+            needed = 1 + max(
+                int(e["loc"][-1])
+                for e in exc.errors()
+                if e["type"] == "missing" and e["loc"][:-1] == err["loc"][:-1]
+            )
+            msg = f"needs {needed} entries, {len(err['input'])} given"
         elif err["type"] == "missing":
             msg = "required key is missing"
+        elif err["type"] == "too_long" and "max_length" in (err.get("ctx") or {}):
+            ctx = err["ctx"]
+            msg = f"too many entries: {ctx['actual_length']} given, at most {ctx['max_length']}"
         value = err.get("input")
         quiet = ("missing", "extra_forbidden", "union_tag_not_found", "union_tag_invalid")
         shown = "" if err["type"] in quiet or isinstance(value, dict) else f" (got {_short(value)})"
-        lines.append(f"  {field}: {msg}{shown}")
+        line = f"  {field}: {msg.removeprefix(f'{field}: ')}{shown}"
+        if line not in lines:  # one line for the entries missing from one array
+            lines.append(line)
     return lines
+
+
+def _other_kinds_with(root: type[BaseModel], raw: Sequence[str], kinds: Sequence[str]) -> list[str]:
+    """The other kinds of a tagged union whose table takes the key ``raw[-1]`` that the
+    kind ``raw[1]`` rejected (``["controller", "pid", "horizon"]`` -> lmpc, nmpc, ...)."""
+    if len(raw) < 3 or raw[1] not in kinds:
+        return []
+    return [
+        k for k in kinds if k != raw[1] and raw[-1] in valid_keys(root, [raw[0], k, *raw[2:-1]])
+    ]
 
 
 def _short(value: Any, limit: int = 80) -> str:

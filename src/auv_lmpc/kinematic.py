@@ -72,6 +72,11 @@ def sinc(theta: Any) -> Any:
     return np.sinc(np.asarray(theta, dtype=float) / np.pi)
 
 
+MAX_KINEMATIC_GAIN = 1e4
+"""Largest accepted gain of the bounded law (a plausibility bound: the defaults are 0.8–2;
+far larger gains overflow the law's products)."""
+
+
 class KinematicGains(BaseModel):
     """Positive gains of the bounded law (13).
 
@@ -85,10 +90,26 @@ class KinematicGains(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
     lambda1: float = Field(
-        default=2.0, gt=0, allow_inf_nan=False, description="weight of the position term of V"
+        default=2.0,
+        gt=0,
+        le=MAX_KINEMATIC_GAIN,
+        allow_inf_nan=False,
+        description="weight of the position term of V",
     )
-    xi1: float = Field(default=1.5, gt=0, allow_inf_nan=False, description="heading gain, rad/s")
-    xi2: float = Field(default=0.8, gt=0, allow_inf_nan=False, description="along-track gain, m/s")
+    xi1: float = Field(
+        default=1.5,
+        gt=0,
+        le=MAX_KINEMATIC_GAIN,
+        allow_inf_nan=False,
+        description="heading gain, rad/s",
+    )
+    xi2: float = Field(
+        default=0.8,
+        gt=0,
+        le=MAX_KINEMATIC_GAIN,
+        allow_inf_nan=False,
+        description="along-track gain, m/s",
+    )
 
 
 def tracking_error(eta: np.ndarray, eta_d: np.ndarray) -> np.ndarray:

@@ -283,12 +283,24 @@ class OutputFolder:
         there is refused).
     command
         Recorded in the manifest (e.g. ``"run"``).
+    overwrite_hint
+        How the caller asks for ``overwrite``, named in the refusal of a non-empty folder
+        (``"--overwrite"``; the Python API: ``"overwrite=True"``; ``None``: the caller has no
+        such option).
     """
 
-    def __init__(self, target: Path, *, overwrite: bool = False, command: str = "") -> None:
+    def __init__(
+        self,
+        target: Path,
+        *,
+        overwrite: bool = False,
+        command: str = "",
+        overwrite_hint: str | None = "--overwrite",
+    ) -> None:
         self.target = Path(target)
         self.overwrite = overwrite
         self.command = command
+        self.overwrite_hint = overwrite_hint
 
     def check(self) -> None:
         """Raise :class:`OutputFolderError` if the folder cannot be written as asked."""
@@ -296,14 +308,16 @@ class OutputFolder:
         if not (self.target.is_dir() and any(self.target.iterdir())):
             return
         if not self.overwrite:
+            hint = self.overwrite_hint
             raise OutputFolderError(
-                "exists and is not empty; choose a new folder, or add --overwrite to replace"
-                " an earlier output folder"
+                "exists and is not empty; choose a new folder"
+                + (f", or add {hint} to replace an earlier output folder" if hint else "")
             )
         if not is_output_folder(self.target):
+            hint = self.overwrite_hint or "overwrite"
             raise OutputFolderError(
-                f"is not an auv-lmpc output folder (no {MANIFEST}); --overwrite replaces only"
-                " folders auv-lmpc wrote: choose another folder or empty this one yourself"
+                f"is not an auv-lmpc output folder (no {MANIFEST}); {hint} replaces only folders"
+                " auv-lmpc wrote: choose another folder or empty this one yourself"
             )
 
     @contextlib.contextmanager

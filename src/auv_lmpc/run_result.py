@@ -31,6 +31,7 @@ import numpy as np
 
 from auv_lmpc.controllers.base import StepStatus
 from auv_lmpc.limits import InputLimits
+from auv_lmpc.output_folder import OutputFolderError
 from auv_lmpc.plots import FIGURE_KINDS, figure_kinds
 from auv_lmpc.results import (
     PATH_COLUMNS,
@@ -177,9 +178,18 @@ class RunResult:
         Raises
         ------
         OutputFolderError
-            If ``out_dir`` exists (without ``overwrite``) or cannot be written.
+            If ``out_dir`` exists (without ``overwrite``) or cannot be written; the message
+            names the folder.
         """
-        return write_run(self._output(), Path(out_dir), overwrite=overwrite)
+        out = Path(out_dir)
+        try:
+            return write_run(
+                self._output(), out, overwrite=overwrite, overwrite_hint="overwrite=True"
+            )
+        except OutputFolderError as exc:
+            if str(out) in str(exc):
+                raise
+            raise OutputFolderError(f"{str(out)!r} {exc}") from None
 
     def _output(self) -> RunOutput:
         return RunOutput(self.scenario, self.simulation, self.metrics, self.limits)

@@ -116,21 +116,29 @@ def run_scenario(
     return RunOutput(scenario, result, metrics, controller.limits)
 
 
-def write_run(run: RunOutput, out_dir: Path, *, overwrite: bool = False) -> list[Path]:
+def write_run(
+    run: RunOutput,
+    out_dir: Path,
+    *,
+    overwrite: bool = False,
+    overwrite_hint: str | None = "--overwrite",
+) -> list[Path]:
     """Write the run's output folder, complete or not at all.
 
     The files of :func:`write_run_files` are written into a staging folder beside
     ``out_dir`` and renamed into place with their ``manifest.json``
     (:class:`~auv_lmpc.output_folder.OutputFolder`): a failure or a kill leaves no folder
     at ``out_dir``, and an existing one is refused unless ``overwrite`` (then replaced
-    whole, never mixed).
+    whole, never mixed; ``overwrite_hint`` names that option in the refusal).
 
     Raises
     ------
     OutputFolderError
         If ``out_dir`` cannot be written (checked before anything is written).
     """
-    folder = OutputFolder(out_dir, overwrite=overwrite, command="run")
+    folder = OutputFolder(
+        out_dir, overwrite=overwrite, command="run", overwrite_hint=overwrite_hint
+    )
     with folder.staged() as staging:
         names = [p.relative_to(staging) for p in write_run_files(run, staging)]
     return [out_dir / name for name in names]

@@ -22,7 +22,11 @@ from auv_lmpc.estimation.sensors import SensorsConfig
 from auv_lmpc.vehicle import VehicleParams
 
 _STRICT = ConfigDict(frozen=True, extra="forbid")
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+MAX_FILTER_STD = 1e6
+"""Largest accepted magnitude of an ``[estimator]`` number (a noise or prior standard
+deviation, a prior mean component, ``current_period`` in s): a plausibility bound far above
+any vehicle's, whose square cannot overflow."""
+PositiveFloat = Annotated[float, Field(gt=0, le=MAX_FILTER_STD, allow_inf_nan=False)]
 _DEFAULTS = EKFSettings()
 
 
@@ -87,7 +91,12 @@ class EstimatorConfig(BaseModel):
         description="after this many gated-out readings in a row, take the next one",
     )
 
-    initial_mean: tuple[Annotated[float, Field(allow_inf_nan=False)], ...] | None = Field(
+    initial_mean: (
+        tuple[
+            Annotated[float, Field(ge=-MAX_FILTER_STD, le=MAX_FILTER_STD, allow_inf_nan=False)], ...
+        ]
+        | None
+    ) = Field(
         default=None,
         description="prior mean of every component of the filter's state (12, 14 with an"
         " integrated random walk, 16 with a harmonic current); default: the scenario's"
