@@ -72,6 +72,16 @@ def test_plant_integration_failure_is_a_plant_error():
             FALCON.replace("[0.7974, 0.8643, 0.8127, 0.8270]", "[0.7974, 0.8643, 0.8127]"),
             ("vehicle file", "thrusters.B", "equal length"),
         ),
+        # a boolean or a quoted number was taken for one (mass = true: 1 kg)
+        (FALCON.replace("mass = 116.0", "mass = true"), ("rigid_body.mass", "valid number")),
+        (FALCON.replace("mass = 116.0", 'mass = "116"'), ("rigid_body.mass", "valid number")),
+        # 1e300 overflowed in the automatic RK4 step count (a traceback)
+        (FALCON.replace("Y_v = 35.8", "Y_v = 1e300"), ("linear_damping.Y_v", "plausible")),
+        # a damping that needs 10^5 RK4 substeps per sample
+        (
+            FALCON.replace("Y_v = 35.8", "Y_v = 1e9"),
+            ("controller.rk4_substeps", "more than 50", "sampling period"),
+        ),
     ],
 )
 def test_bad_vehicle_file(tmp_path, vehicle, needles):
@@ -209,6 +219,9 @@ def test_commands_without_overwrite_do_not_suggest_it(tmp_path):
         if args[0] == "campaign":
             assert "--overwrite" not in result.output, result.output
     assert [p.name for p in used.iterdir()] == ["notes.txt"]
+    (used / "campaign.toml").write_text("")  # an interrupted campaign: resume it
+    result = runner.invoke(app, ["campaign", str(campaign), "--out", str(used)])
+    _clean_error(result.exit_code, result.output, "holds a campaign", f"--resume {used}")
 
 
 def test_a_failed_codegen_leaves_no_package_folder(tmp_path, monkeypatch):

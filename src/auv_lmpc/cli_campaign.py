@@ -71,6 +71,12 @@ def campaign(
         print_error(str(exc))
         raise typer.Exit(EXIT_USER_ERROR) from None
     out_dir = resume if resume is not None else (out or default_out_dir(config.name))
+    if resume is None and (out_dir / "campaign.toml").is_file():
+        print_error(
+            f"--out {str(out_dir)!r} holds a campaign already: continue it with --resume"
+            f" {out_dir}, or choose a new folder"
+        )
+        raise typer.Exit(EXIT_USER_ERROR)
     if resume is None:
         check_output_path(out_dir, overwrite_hint=None)
     elif not (resume / "campaign.toml").is_file():

@@ -270,7 +270,7 @@ def fallbacks(
         typer.Option("--max-sqp-iterations", min=1, max=1000, help="qp.max_sqp_iterations."),
     ] = None,
 ) -> None:
-    """Fallback rates of the solver modes over randomized scenarios (issue 8's table)."""
+    """Fallback rates of the solver modes over randomized scenarios (README, Benchmarks)."""
     from auv_lmpc import fallbacks as fb
 
     solvers = solver or list(fb.SOLVER_MODES)

@@ -16,6 +16,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Annotated, Any, Literal, cast, get_args
 
 import numpy as np
@@ -45,12 +46,14 @@ from auv_lmpc.scenario_bounds import (
     Weight,
     YawAcceleration,
 )
-from auv_lmpc.step_size import check_rk4_substeps, rk4_substeps_for
+from auv_lmpc.step_size import check_rk4_substeps, fastest_damping_rate, rk4_substeps_for
 from auv_lmpc.tuning import scaled_backstepping_gains, scaled_pid_gains
 from auv_lmpc.vehicle import VehicleParams
 
 _STRICT = ConfigDict(frozen=True, extra="forbid")
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+MAX_RK4_SUBSTEPS = 50
+"""Most RK4 substeps per sample of a predictor (``rk4_substeps``, set or automatic)."""
 CommandSpeed = Annotated[float, Field(gt=0, le=MAX_SPEED, allow_inf_nan=False)]
 CommandYawRate = Annotated[float, Field(gt=0, le=MAX_YAW_RATE, allow_inf_nan=False)]
 Deadline = Annotated[
@@ -163,7 +166,7 @@ class LMPCConfig(BaseModel):
     thrust_rate_max: ThrustRate = Field(
         default=1000.0, description="N/s per thruster; per step: rate * sampling_period"
     )
-    rk4_substeps: Annotated[int, Field(ge=1, le=50)] | Literal["auto"] = Field(
+    rk4_substeps: Annotated[int, Field(ge=1, le=MAX_RK4_SUBSTEPS)] | Literal["auto"] = Field(
         default="auto",
         description=(
             "RK4 steps per sample in the predictor; auto: from the vehicle's fastest time"
@@ -300,7 +303,20 @@ class LMPCConfig(BaseModel):
         """
         t_max = self.thrust_max if self.thrust_max is not None else params.thrust_max
         if self.rk4_substeps == "auto":
-            return rk4_substeps_for(params, self.sampling_period, t_max)
+            rate = fastest_damping_rate(params, t_max)
+            need = (
+                rk4_substeps_for(params, self.sampling_period, t_max)
+                if math.isfinite(self.sampling_period * rate)
+                else None
+            )
+            if need is None or need > MAX_RK4_SUBSTEPS:
+                raise ScenarioError(
+                    f"controller.rk4_substeps: vehicle {params.name!r} has a fastest time"
+                    f" constant of {1 / rate:.3g} s, which needs more than {MAX_RK4_SUBSTEPS}"
+                    f" RK4 substeps per sampling_period = {self.sampling_period:g} s: lower"
+                    " the sampling period, or check the vehicle file's damping and inertia"
+                )
+            return need
         problem = check_rk4_substeps(params, self.sampling_period, t_max, self.rk4_substeps)
         if problem is not None:
             raise ScenarioError(f"controller.rk4_substeps: {problem}")
@@ -553,7 +569,7 @@ class KinematicLMPCConfig(_VelocityCommands, BaseModel):
     yaw_acceleration_max: YawAcceleration = Field(
         default=2.5, description="|dw/dt| limit, rad/s^2; per step: value * sampling_period"
     )
-    rk4_substeps: int = Field(default=1, ge=1, le=50)
+    rk4_substeps: int = Field(default=1, ge=1, le=MAX_RK4_SUBSTEPS)
     deadline: Deadline = None
     deadline_clock: DeadlineClockSetting = "cpu"
     gains: KinematicGains = KinematicGains()

@@ -15,6 +15,8 @@ NumPy arrays and CasADi symbols, so the plant and the predictor share one model.
 
 from __future__ import annotations
 
+import json
+import math
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -371,8 +373,36 @@ def load_vehicle(model: str | Path) -> VehicleParams:
             raise VehicleFileError(
                 f"vehicle file {str(model)!r}: cannot be read: {exc.strerror or exc}"
             ) from None
-    data = read_toml(raw, f"vehicle file {str(model)!r}", VehicleFileError)
-    return VehicleParams.model_validate(data)
+    source = f"vehicle file {str(model)!r}"
+    data = read_toml(raw, source, VehicleFileError)
+    _check_magnitudes(data, source)
+    # Strict JSON-mode validation, as for scenario files: ``mass = true`` is not 1 kg and
+    # ``mass = "116"`` is not a number.
+    return VehicleParams.model_validate_json(json.dumps(data, default=str), strict=True)
+
+
+MAX_VEHICLE_NUMBER = 1e12
+"""Largest accepted magnitude of a vehicle file's number (SI units): a plausibility bound
+above any marine vehicle's mass, inertia or damping, with which the model's products stay
+finite."""
+
+
+def _check_magnitudes(data: Any, source: str, path: str = "") -> None:
+    """Raise :class:`VehicleFileError` naming the first number beyond
+    :data:`MAX_VEHICLE_NUMBER`."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            _check_magnitudes(value, source, f"{path}.{key}" if path else str(key))
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            _check_magnitudes(value, source, f"{path}.{i}")
+    elif isinstance(data, int | float) and not isinstance(data, bool):
+        finite = not isinstance(data, float) or math.isfinite(data)  # nan: pydantic says so
+        if finite and abs(data) > MAX_VEHICLE_NUMBER:
+            raise VehicleFileError(
+                f"{source}: {path} = {data:g} is not a plausible vehicle parameter (at most"
+                f" {MAX_VEHICLE_NUMBER:g} in magnitude, SI units)"
+            )
 
 
 # --------------------------------------------------------------------------- model terms
