@@ -19,6 +19,7 @@ from auv_lmpc.cli_common import (
     LMPCScenarioArgument,
     OverwriteOption,
     SeedOption,
+    SetOption,
     _fmt,
     certificate_cell,
     console,
@@ -138,10 +139,11 @@ def consistency(
     ] = False,
     out: Annotated[Path | None, out_option("runs/NAME-consistency-TIME")] = None,
     overwrite: OverwriteOption = False,
+    settings: SetOption = None,
 ) -> None:
-    """Monte-Carlo consistency test of the EKF (NEES against its 95 % band over sensor
-    seeds, in the closed loop); write consistency.json and nees.png."""
-    sc = load_or_exit(scenario)
+    """Monte-Carlo consistency test of the estimator (EKF or UKF: NEES against its 95 % band
+    over sensor seeds, in the closed loop); write consistency.json and nees.png."""
+    sc = load_or_exit(scenario, settings)
     out_dir = output_folder(out, f"{sc.name}-consistency", overwrite=overwrite)
     with user_errors(scenario):
         if duration is not None:
@@ -155,7 +157,8 @@ def consistency(
     summary = result.summary()
     with staged_outputs(out_dir, "consistency", summary, overwrite=overwrite) as staging:
         plot_nees(result, staging / "nees.png")
-    table = Table(title=escape(f"{sc.name} — EKF consistency"), header_style="bold")
+    kind = sc.estimator.kind.upper() if sc.estimator is not None else "estimator"
+    table = Table(title=escape(f"{sc.name} — {kind} consistency"), header_style="bold")
     table.add_column("quantity")
     table.add_column("value", justify="right")
     lo, hi = result.band

@@ -6,7 +6,7 @@ Data flow in the closed loop::
           ▲              noise, bias, dropouts)
           │                    │ timed readings
           │                    ▼
-          │              estimator: EKF on [x, V_c, b, b_g]  (or the latest readings)
+          │              estimator: EKF or UKF on [x, V_c, b, b_g]  (or the latest readings)
           │                    │ x̂, d̂ = [V̂_c, b̂]
           │                    ▼
           └── thrust T ◄─ controller (offset-free: predicts and compensates with d̂)
@@ -14,6 +14,7 @@ Data flow in the closed loop::
 * :mod:`~auv_lmpc.estimation.sensors`: the ``[sensors]`` section and the seeded readings;
 * :mod:`~auv_lmpc.estimation.ekf`: the multirate EKF (CasADi Jacobians, chi-square gate,
   Joseph update);
+* :mod:`~auv_lmpc.estimation.ukf`: the same filter with the prediction by sigma points;
 * :mod:`~auv_lmpc.estimation.feedback`: sensors + estimator as the loop's feedback;
 * :mod:`~auv_lmpc.estimation.config`: the ``[estimator]`` section.
 """
@@ -35,6 +36,7 @@ from auv_lmpc.estimation.sensors import (
     VelocitySensor,
     YawRateSensor,
 )
+from auv_lmpc.estimation.ukf import UnscentedKalmanFilter
 
 __all__ = [
     "DISTURBANCE_NAMES",
@@ -50,6 +52,7 @@ __all__ = [
     "SensorFeedback",
     "SensorSuite",
     "SensorsConfig",
+    "UnscentedKalmanFilter",
     "VelocitySensor",
     "YawRateSensor",
     "build_feedback",

@@ -16,9 +16,16 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from auv_lmpc.estimation.ekf import EKF_NAMES, CurrentModel, EKFSettings, ExtendedKalmanFilter
+from auv_lmpc.estimation.ekf import (
+    EKF_NAMES,
+    CurrentModel,
+    EKFSettings,
+    ExtendedKalmanFilter,
+    MultirateKalmanFilter,
+)
 from auv_lmpc.estimation.feedback import LatestReadings, SensorFeedback, StateEstimator
 from auv_lmpc.estimation.sensors import SensorsConfig
+from auv_lmpc.estimation.ukf import UnscentedKalmanFilter
 from auv_lmpc.vehicle import VehicleParams
 
 _STRICT = ConfigDict(frozen=True, extra="forbid")
@@ -27,14 +34,19 @@ _DEFAULTS = EKFSettings()
 
 
 class EstimatorConfig(BaseModel):
-    """The state and disturbance estimator (``kind = "ekf"``, :mod:`auv_lmpc.estimation.ekf`).
+    """The state and disturbance estimator: ``kind = "ekf"``
+    (:mod:`auv_lmpc.estimation.ekf`) or ``"ukf"`` (:mod:`auv_lmpc.estimation.ukf`: the same
+    state, model, noise, gate and update, the prediction by sigma points).
 
     Without an ``[estimator]`` section, a scenario with ``[sensors]`` feeds the controller
     the latest reading of each component (no filter).
     """
 
     model_config = _STRICT
-    kind: Literal["ekf"] = "ekf"
+    kind: Literal["ekf", "ukf"] = Field(
+        default="ekf",
+        description="ekf (covariance through the AD Jacobian) or ukf (through sigma points)",
+    )
     acceleration_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(
         default=_DEFAULTS.acceleration_std,
         description="white acceleration noise on u, v, r (m/s^2, m/s^2, rad/s^2 per sqrt(Hz))",
@@ -94,6 +106,18 @@ class EstimatorConfig(BaseModel):
         " initial state and zero disturbance",
     )
 
+    sigma_alpha: PositiveFloat | None = Field(
+        default=None,
+        description="ukf: spread of the sigma points (scaled unscented transform; default 1)",
+    )
+    sigma_beta: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
+        default=None,
+        description="ukf: prior knowledge of the distribution (2 for a Gaussian, the default)",
+    )
+    sigma_kappa: Annotated[float, Field(allow_inf_nan=False)] | None = Field(
+        default=None, description="ukf: secondary scaling of the sigma points (default 0)"
+    )
+
     @field_validator("initial_std")
     @classmethod
     def _twelve(cls, value: tuple[float, ...]) -> tuple[float, ...]:
@@ -115,7 +139,20 @@ class EstimatorConfig(BaseModel):
                 "estimator.current_period: only the 'harmonic' current model has a period;"
                 f" remove it or set current_model = 'harmonic' (got {self.current_model!r})"
             )
+        sigma = [k for k in ("sigma_alpha", "sigma_beta", "sigma_kappa") if getattr(self, k)
+                 is not None]  # fmt: skip
+        if self.kind != "ukf" and sigma:
+            raise ValueError(
+                f"estimator.{sigma[0]}: only the unscented filter has sigma points; remove it"
+                f" or set kind = 'ukf' (got kind = {self.kind!r})"
+            )
         names = EKFSettings(current_model=self.current_model).names
+        if self.sigma_kappa is not None and len(names) + self.sigma_kappa <= 0:
+            raise ValueError(
+                f"estimator.sigma_kappa: {self.sigma_kappa:g} leaves the sigma points no spread"
+                f" (n + kappa must be > 0, n = {len(names)} states); give kappa > {-len(names)}"
+                " (0 is the default)"
+            )
         if self.initial_mean is not None and len(self.initial_mean) != len(names):
             raise ValueError(
                 f"estimator.initial_mean: current_model = {self.current_model!r} needs"
@@ -139,10 +176,15 @@ class EstimatorConfig(BaseModel):
             gate_probability=self.gate_probability,
             max_rejections=self.max_rejections,
             initial_mean=self.initial_mean,
+            sigma_alpha=_DEFAULTS.sigma_alpha if self.sigma_alpha is None else self.sigma_alpha,
+            sigma_beta=_DEFAULTS.sigma_beta if self.sigma_beta is None else self.sigma_beta,
+            sigma_kappa=_DEFAULTS.sigma_kappa if self.sigma_kappa is None else self.sigma_kappa,
         )
 
-    def build(self, params: VehicleParams) -> ExtendedKalmanFilter:
-        """The filter on the nominal model ``params``."""
+    def build(self, params: VehicleParams) -> MultirateKalmanFilter:
+        """The filter (:attr:`kind`) on the nominal model ``params``."""
+        if self.kind == "ukf":
+            return UnscentedKalmanFilter(params, self.settings())
         return ExtendedKalmanFilter(params, self.settings())
 
 

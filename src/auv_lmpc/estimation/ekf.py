@@ -113,6 +113,10 @@ class EKFSettings:
         the initial state handed to :meth:`ExtendedKalmanFilter.reset`, every disturbance
         zero (the NEES Monte-Carlo draws it around the truth,
         :func:`auv_lmpc.estimation.consistency.drawn_prior`)
+    sigma_alpha, sigma_beta, sigma_kappa : the scaled unscented transform's parameters
+        (UKF only, :mod:`auv_lmpc.estimation.ukf`): spread ``alpha``, prior-knowledge
+        ``beta`` (2 for a Gaussian), secondary scaling ``kappa``; the defaults give the
+        sigma points non-negative weights
     """
 
     acceleration_std: tuple[float, float, float] = (0.05, 0.05, 0.05)
@@ -131,6 +135,9 @@ class EKFSettings:
     max_rejections: int = 5
     max_step: float = 0.05
     initial_mean: tuple[float, ...] | None = None
+    sigma_alpha: float = 1.0
+    sigma_beta: float = 2.0
+    sigma_kappa: float = 0.0
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -161,8 +168,57 @@ class EKFSettings:
         return np.array([*self.initial_std, *extra], dtype=float)
 
 
-class ExtendedKalmanFilter:
-    """Multirate EKF of the vehicle state, current, force bias and gyro bias.
+def transition(params: VehicleParams, settings: EKFSettings) -> tuple[Any, Any, Any, Any]:
+    """The filter's model, one RK4 step: symbols ``z``, ``T``, ``h`` and ``z_next(z, T, h)``.
+
+    The vehicle part is :func:`auv_lmpc.vehicle.state_derivative` (the plant's and the
+    predictor's model) with ``current = V_c`` and ``tau_ext = b``; the disturbances follow
+    ``settings.current_model``. The EKF and the UKF build their functions from it.
+
+    Raises
+    ------
+    ValueError
+        If the harmonic model has no positive ``current_period``.
+    """
+    nz = len(settings.names)
+    z = ca.SX.sym("z", nz)
+    T = ca.SX.sym("T", params.n_thrusters)
+    h: Any = ca.SX.sym("h")
+    B = ca.DM(params.B)
+    drifting = nz > NZ
+    harmonic = settings.current_model == "harmonic"
+    if harmonic and not (np.isfinite(settings.current_period) and settings.current_period > 0):
+        raise ValueError(
+            "current_model = 'harmonic' needs current_period > 0 s (the oscillation's"
+            f" period), got {settings.current_period!r}"
+        )
+    omega2 = (2.0 * np.pi / settings.current_period) ** 2 if harmonic else 0.0
+
+    def f(zz: ca.SX, TT: ca.SX) -> ca.SX:
+        xdot = state_derivative(params, zz[0:6], B @ TT, current=zz[6:8], tau_ext=zz[8:11])
+        if not drifting:
+            return ca.vertcat(xdot, ca.SX.zeros(nz - 6))
+        # nu = nu_r + R^T V_c: an accelerating current adds R^T a_c to nu' (as the plant).
+        a = zz[12:14]
+        c, s = ca.cos(zz[2]), ca.sin(zz[2])
+        xdot = xdot + ca.vertcat(0, 0, 0, c * a[0] + s * a[1], -s * a[0] + c * a[1], 0)
+        if not harmonic:
+            return ca.vertcat(xdot, a, ca.SX.zeros(nz - 8))
+        a_dot = -omega2 * (zz[6:8] - zz[14:16])
+        return ca.vertcat(xdot, a, ca.SX.zeros(4), a_dot, ca.SX.zeros(2))
+
+    return z, T, h, rk4_step(f, z, T, h)
+
+
+class MultirateKalmanFilter:
+    """What the EKF and the UKF share: the state ``z``, the prior, the process noise, the
+    multirate bookkeeping, the chi-square gate and the update.
+
+    The readings are linear in ``z`` (:data:`_ROWS`), so the update is the Kalman update
+    for both filters: the unscented transform of a linear map is exact (Julier & Uhlmann
+    2004), so the UKF's sigma-point update would give the same gain and covariance.
+    Subclasses build their transition from :func:`transition` and implement
+    :meth:`predict`.
 
     Parameters
     ----------
@@ -177,42 +233,13 @@ class ExtendedKalmanFilter:
         self.settings = settings
         self.names: tuple[str, ...] = settings.names
         nz = self.nz = len(self.names)
-        z = ca.SX.sym("z", nz)
-        T = ca.SX.sym("T", params.n_thrusters)
-        h: Any = ca.SX.sym("h")
-        B = ca.DM(params.B)
-        drifting = nz > NZ
-        harmonic = settings.current_model == "harmonic"
-        if harmonic and not (np.isfinite(settings.current_period) and settings.current_period > 0):
-            raise ValueError(
-                "current_model = 'harmonic' needs current_period > 0 s (the oscillation's"
-                f" period), got {settings.current_period!r}"
-            )
-        omega2 = (2.0 * np.pi / settings.current_period) ** 2 if harmonic else 0.0
         mean = settings.initial_mean
         if mean is not None and (len(mean) != nz or not np.all(np.isfinite(mean))):
             raise ValueError(
                 f"initial_mean: needs {nz} finite entries ({', '.join(self.names)}),"
                 f" got {list(mean)!r}"
             )
-
-        def f(zz: ca.SX, TT: ca.SX) -> ca.SX:
-            xdot = state_derivative(params, zz[0:6], B @ TT, current=zz[6:8], tau_ext=zz[8:11])
-            if not drifting:
-                return ca.vertcat(xdot, ca.SX.zeros(nz - 6))
-            # nu = nu_r + R^T V_c: an accelerating current adds R^T a_c to nu' (as the plant).
-            a = zz[12:14]
-            c, s = ca.cos(zz[2]), ca.sin(zz[2])
-            xdot = xdot + ca.vertcat(0, 0, 0, c * a[0] + s * a[1], -s * a[0] + c * a[1], 0)
-            if not harmonic:
-                return ca.vertcat(xdot, a, ca.SX.zeros(nz - 8))
-            a_dot = -omega2 * (zz[6:8] - zz[14:16])
-            return ca.vertcat(xdot, a, ca.SX.zeros(4), a_dot, ca.SX.zeros(2))
-
-        z_next = rk4_step(f, z, T, h)
-        self._step = ca.Function(
-            "ekf_transition", [z, T, h], [z_next, ca.jacobian(z_next, z)]
-        ).expand()
+        self._build(*transition(params, settings))
         self._q = settings.process_intensity()
         self._gate = {m: float(chi2.ppf(settings.gate_probability, m)) for m in (1, 2)}
         self.z = np.zeros(nz)
@@ -222,6 +249,22 @@ class ExtendedKalmanFilter:
         self.rejected = 0
         self.forced = 0
         self._streak: dict[str, int] = {}
+
+    def _build(self, z: Any, T: Any, h: Any, z_next: Any) -> None:
+        """Build the transition's numerical functions (subclasses)."""
+        raise NotImplementedError
+
+    def predict(self, t: float, command: np.ndarray) -> None:
+        """Propagate ``z`` and ``P`` to ``t`` with the thrust ``command`` held (subclasses)."""
+        raise NotImplementedError
+
+    def _substeps(self, t: float) -> tuple[int, float]:
+        """The number and length of the RK4 steps from :attr:`t` to ``t`` (0 if none)."""
+        span = float(t) - self.t
+        if span <= 0.0:
+            return 0, 0.0
+        n = max(1, int(np.ceil(span / self.settings.max_step - 1e-9)))
+        return n, span / n
 
     def reset(self, t0: float, state0: np.ndarray) -> None:
         """Start at ``t0`` from the prior ``z = [state0, 0, ..., 0]`` (or
@@ -236,24 +279,6 @@ class ExtendedKalmanFilter:
         self.rejected = 0
         self.forced = 0
         self._streak = {}
-
-    def predict(self, t: float, command: np.ndarray) -> None:
-        """Propagate ``z`` and ``P`` to ``t`` with the thrust ``command`` held."""
-        span = float(t) - self.t
-        if span <= 0.0:
-            return
-        n = max(1, int(np.ceil(span / self.settings.max_step - 1e-9)))
-        h = span / n
-        Qd = np.diag(self._q * h)
-        z, P = self.z, self.P
-        for _ in range(n):
-            z_next, A = self._step(z, command, h)
-            z = np.asarray(z_next).reshape(-1)
-            A = np.asarray(A)
-            P = A @ P @ A.T + Qd
-        self.z = z
-        self.P = 0.5 * (P + P.T)
-        self.t = float(t)
 
     def update(self, measurement: Measurement) -> bool:
         """Process one reading taken at the filter's current time; ``False`` if gated out."""
@@ -308,6 +333,39 @@ class ExtendedKalmanFilter:
         return np.sqrt(np.diag(self.P))
 
 
+class ExtendedKalmanFilter(MultirateKalmanFilter):
+    """Multirate EKF of the vehicle state, current, force bias and gyro bias.
+
+    Parameters
+    ----------
+    params
+        The vehicle model (the controller's nominal parameters).
+    settings
+        Noise intensities, prior and gate.
+    """
+
+    def _build(self, z: Any, T: Any, h: Any, z_next: Any) -> None:
+        self._step = ca.Function(
+            "ekf_transition", [z, T, h], [z_next, ca.jacobian(z_next, z)]
+        ).expand()
+
+    def predict(self, t: float, command: np.ndarray) -> None:
+        """Propagate ``z`` and ``P`` to ``t`` with the thrust ``command`` held."""
+        n, h = self._substeps(t)
+        if n == 0:
+            return
+        Qd = np.diag(self._q * h)
+        z, P = self.z, self.P
+        for _ in range(n):
+            z_next, A = self._step(z, command, h)
+            z = np.asarray(z_next).reshape(-1)
+            A = np.asarray(A)
+            P = A @ P @ A.T + Qd
+        self.z = z
+        self.P = 0.5 * (P + P.T)
+        self.t = float(t)
+
+
 __all__ = [
     "CURRENT_MEAN_NAMES",
     "CURRENT_RATE_NAMES",
@@ -315,4 +373,6 @@ __all__ = [
     "EKF_NAMES",
     "EKFSettings",
     "ExtendedKalmanFilter",
+    "MultirateKalmanFilter",
+    "transition",
 ]
