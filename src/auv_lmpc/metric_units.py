@@ -99,6 +99,7 @@ METRIC_UNITS: dict[str, str] = {
     "estimator_updates": "count",
     "estimator_rejected": "count",
     "estimator_forced": "count",
+    "estimator_repaired": "count",
     "disturbance_held": "steps",
     "state_held": "steps",
     "sensor_outliers": "count",

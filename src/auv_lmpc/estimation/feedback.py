@@ -198,11 +198,13 @@ class SensorFeedback:
 
     def summary(self) -> dict[str, int]:
         """Run-level counts: readings used, rejected by the gate, taken after
-        ``max_rejections`` rejections in a row, outliers injected."""
+        ``max_rejections`` rejections in a row, UKF steps whose covariance needed the
+        eigenvalue fallback (0 for the EKF), outliers injected."""
         return {
             "estimator_updates": int(getattr(self.estimator, "updates", 0)),
             "estimator_rejected": int(getattr(self.estimator, "rejected", 0)),
             "estimator_forced": int(getattr(self.estimator, "forced", 0)),
+            "estimator_repaired": int(getattr(self.estimator, "repaired", 0)),
             "sensor_outliers": int(self.sensors.outliers),
         }
 
