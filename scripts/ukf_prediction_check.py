@@ -17,7 +17,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
-from auv_lmpc.estimation.ekf import EKFSettings, ExtendedKalmanFilter, transition
+from auv_lmpc.estimation.ekf import ExtendedKalmanFilter, transition
 from auv_lmpc.estimation.sensors import Measurement
 from auv_lmpc.estimation.ukf import UnscentedKalmanFilter
 from auv_lmpc.scenario import load_scenario
