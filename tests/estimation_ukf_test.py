@@ -168,3 +168,13 @@ def test_ukf_in_the_loop_and_its_consistency_command(tmp_path: Path) -> None:
     ])  # fmt: skip
     assert bad.exit_code == 2 and "Traceback" not in bad.output
     assert "estimator.kind" in " ".join(bad.output.split())
+
+
+def test_case1_current_ukf_is_case1_current_ekf_with_the_ukf() -> None:
+    from auv_lmpc.scenario import load_scenario
+
+    ekf, ukf = (load_scenario(n).model_dump() for n in ("case1-current-ekf", "case1-current-ukf"))
+    for d in (ekf, ukf):
+        d.pop("name"), d.pop("description")
+    assert ukf["estimator"].pop("kind") == "ukf" and ekf["estimator"].pop("kind") == "ekf"
+    assert ukf == ekf
