@@ -38,3 +38,12 @@ def test_cli_prints_the_table_and_rejects_unknown_modes() -> None:
     assert "rti" in ok.output and "randomized scenarios" in ok.output
     bad = runner.invoke(app, ["fallbacks", "--solver", "warp"])
     assert bad.exit_code == 2 and "--solver" in bad.output
+    bad = runner.invoke(app, ["fallbacks", "--contraction", "exact"])
+    assert bad.exit_code == 2 and "--contraction" in bad.output
+
+
+def test_contraction_form_is_set_and_leaves_the_draws_alone() -> None:
+    inst = random_scenarios(3, seed=1, duration=1.0)
+    samp = random_scenarios(3, seed=1, duration=1.0, contraction="sampled")
+    assert [s.initial_state for s in inst] == [s.initial_state for s in samp]
+    assert {s.controller.contraction for s in samp} == {"sampled"}  # type: ignore[union-attr]

@@ -229,6 +229,18 @@ def _errors(gains: BacksteppingGains, x: Any, eta_d: Any, eta_d_dot: Any) -> tup
     return R, nu, e, eta_r_dot, R @ nu - eta_r_dot
 
 
+def _state_errors(gains: BacksteppingGains, x: Any, x_ref: Any) -> tuple[Any, Any, Any]:
+    """``(ops, e, sigma)`` at ``x`` from the reference *state* ``x_ref = [eta_d, nu_d]``
+    (``eta_d_dot = R(psi_d) nu_d``): the two errors of ``V``."""
+    o = ops_for(x, x_ref)
+    ref = components(x_ref, 6)
+    cd, sd = o.cos(ref[2]), o.sin(ref[2])
+    eta_d = o.stack(ref[0:3])
+    eta_d_dot = o.stack([cd * ref[3] - sd * ref[4], sd * ref[3] + cd * ref[4], ref[5]])
+    R, _, e, _, s = _errors(gains, x, eta_d, eta_d_dot)
+    return o, e, R.T @ s
+
+
 def lyapunov_value(params: VehicleParams, gains: BacksteppingGains, x: Any, x_ref: Any) -> Any:
     """``V(t, x) = 1/2 e^T Kp e + 1/2 sigma^T M sigma`` from the reference *state*
     ``x_ref = [eta_d, nu_d]`` at ``t`` (``eta_d_dot = R(psi_d) nu_d``), for NumPy arrays
@@ -242,13 +254,7 @@ def lyapunov_value(params: VehicleParams, gains: BacksteppingGains, x: Any, x_re
     >>> round(lyapunov_value(p, BacksteppingGains(), np.zeros(6), x_ref), 2)  # 1/2 M_x 1^2
     141.8
     """
-    o = ops_for(x, x_ref)
-    ref = components(x_ref, 6)
-    cd, sd = o.cos(ref[2]), o.sin(ref[2])
-    eta_d = o.stack(ref[0:3])
-    eta_d_dot = o.stack([cd * ref[3] - sd * ref[4], sd * ref[3] + cd * ref[4], ref[5]])
-    R, _, e, _, s = _errors(gains, x, eta_d, eta_d_dot)
-    sigma = R.T @ s
+    o, e, sigma = _state_errors(gains, x, x_ref)
     Kp, M = o.const(np.diag(gains.Kp)), o.const(params.M)
     return 0.5 * o.dot(e, Kp @ e) + 0.5 * o.dot(sigma, M @ sigma)
 
@@ -269,17 +275,11 @@ def lyapunov_residual(params: VehicleParams, gains: BacksteppingGains, x: Any, x
     >>> bool(np.isclose(0.5 * r @ r, lyapunov_value(p, g, x, x_ref)))
     True
     """
-    o = ops_for(x, x_ref)
-    ref = components(x_ref, 6)
-    cd, sd = o.cos(ref[2]), o.sin(ref[2])
-    eta_d = o.stack(ref[0:3])
-    eta_d_dot = o.stack([cd * ref[3] - sd * ref[4], sd * ref[3] + cd * ref[4], ref[5]])
-    R, _, e, _, s = _errors(gains, x, eta_d, eta_d_dot)
+    o, e, sigma = _state_errors(gains, x, x_ref)
     M = np.asarray(params.M, dtype=float)
     L_T = o.const(np.linalg.cholesky(0.5 * (M + M.T)).T)
     r_e = o.const(np.diag(np.sqrt(gains.Kp))) @ e
-    r_s = L_T @ (R.T @ s)
-    return o.stack([*components(r_e, 3), *components(r_s, 3)])
+    return o.stack([*components(r_e, 3), *components(L_T @ sigma, 3)])
 
 
 def auxiliary_thrust(

@@ -267,9 +267,21 @@ def fallbacks(
         int | None,
         typer.Option("--max-sqp-iterations", min=1, max=1000, help="qp.max_sqp_iterations."),
     ] = None,
+    contraction: Annotated[
+        str,
+        typer.Option(
+            "--contraction",
+            help="controller.contraction of every run: instantaneous (the cases') or sampled.",
+        ),
+    ] = "instantaneous",
 ) -> None:
     """Fallback rates of the solver modes over randomized scenarios (issue 8's table)."""
     from auv_lmpc import fallbacks as fb
+    from auv_lmpc.controllers.contraction import CONTRACTION_FORMS
+
+    if contraction not in CONTRACTION_FORMS:
+        print_error(f"--contraction: unknown {contraction!r}; use {' or '.join(CONTRACTION_FORMS)}")
+        raise typer.Exit(EXIT_USER_ERROR)
 
     solvers = solver or list(fb.SOLVER_MODES)
     unknown = [s for s in solvers if s not in fb.SOLVER_MODES]
@@ -279,7 +291,7 @@ def fallbacks(
     if abs(duration / 0.2 - round(duration / 0.2)) > 1e-9:
         print_error("--duration: must be a whole number of 0.2 s samples, e.g. 20")
         raise typer.Exit(EXIT_USER_ERROR)
-    cases = fb.random_scenarios(scenarios, seed=seed, duration=duration)
+    cases = fb.random_scenarios(scenarios, seed=seed, duration=duration, contraction=contraction)
     total = len(cases) * len(solvers)
     with progress_bar("runs") as progress:
         advance = track(progress, "randomized closed loops", total)
@@ -294,7 +306,10 @@ def fallbacks(
             qp["max_sqp_iterations"] = max_sqp_iterations
         rows = fb.fallback_table(cases, solvers, on_run=on_run, **qp)
         advance(total, total)
-    table = Table(title=f"fallbacks over {scenarios} randomized scenarios (seed {seed})")
+    table = Table(
+        title=f"fallbacks over {scenarios} randomized scenarios (seed {seed},"
+        f" {contraction} contraction)"
+    )
     for col in ("solver", "runs", "steps", "fallbacks", "rate", "worst run", "runs with any"):
         table.add_column(col, justify="left" if col == "solver" else "right")
     for name, row in fb.summarise(rows).items():

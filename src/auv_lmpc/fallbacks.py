@@ -6,8 +6,8 @@ reference of Case 1 or Case 2, an initial pose offset from the reference start b
 ``(5, 7, 10)``. :func:`fallback_table` runs each scenario with every solver mode
 (``ipopt``, ``sqp``, ``rti`` by default) and counts the fallback steps by status. The
 command ``auv-lmpc fallbacks`` prints the table (``--scenarios``, ``--seed``,
-``--duration``, ``--solver``; ``--full-steps`` and ``--max-sqp-iterations`` reproduce the
-SQP before its globalisation).
+``--duration``, ``--solver``, ``--contraction``; ``--full-steps`` and
+``--max-sqp-iterations`` reproduce the SQP before its globalisation).
 
 Examples
 --------
@@ -34,9 +34,15 @@ HORIZONS = (5, 7, 10)
 
 
 def random_scenarios(
-    count: int, *, seed: int = 0, duration: float = 20.0, offset: float = 3.0
+    count: int,
+    *,
+    seed: int = 0,
+    duration: float = 20.0,
+    offset: float = 3.0,
+    contraction: str = "instantaneous",
 ) -> list[Scenario]:
-    """``count`` randomized dynamic-LMPC scenarios (reproducible from ``seed``).
+    """``count`` randomized dynamic-LMPC scenarios (reproducible from ``seed``; the
+    contraction form does not change the draws).
 
     Parameters
     ----------
@@ -48,6 +54,9 @@ def random_scenarios(
         Length of each run (s; a whole number of 0.2 s samples).
     offset
         Largest initial position offset from the reference start (m, per axis).
+    contraction
+        ``controller.contraction`` of every scenario (``"instantaneous"``, the cases'
+        own, or ``"sampled"``).
     """
     rng = np.random.default_rng(seed)
     out = []
@@ -66,6 +75,7 @@ def random_scenarios(
             initial_state={"eta": [float(x0), float(y0), psi0], "nu": [float(v) for v in nu0]},
         )
         data["controller"]["horizon"] = horizon
+        data["controller"]["contraction"] = contraction
         out.append(Scenario.model_validate(data))
     return out
 

@@ -548,15 +548,9 @@ class StageQP(QPIteration):
         def build_w(z: ca.DM, wb: np.ndarray, pp: np.ndarray, outs: Any) -> np.ndarray:
             return np.concatenate([z.full().reshape(-1), np.asarray(pp)[:NX]])[index]
 
+        sampled_row = contraction_row if curv else None
         self._wrap(
-            data,
-            build_w,
-            conic,
-            ocp,
-            compile_data,
-            shift=shift,
-            fused=False,
-            row=contraction_row if curv else None,
+            data, build_w, conic, ocp, compile_data, shift=shift, fused=False, row=sampled_row
         )
 
 
@@ -621,15 +615,8 @@ class SparseQP(QPIteration):
         def build_w(z: ca.MX, wb: ca.MX, pp: ca.MX, outs: list[ca.MX]) -> ca.MX:
             return z
 
-        self._wrap(
-            data,
-            build_w,
-            conic,
-            ocp,
-            compile_data,
-            shift=shift,
-            row=ocp.contraction_index if curv else None,
-        )
+        sampled_row = ocp.contraction_index if curv else None
+        self._wrap(data, build_w, conic, ocp, compile_data, shift=shift, row=sampled_row)
 
 
 def make_qp(
