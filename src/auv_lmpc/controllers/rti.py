@@ -9,7 +9,9 @@ Hessian is the exact Hessian of the cost):
 ``"rti"``
     One QP per sample (Diehl's real-time iteration), linearised at the shifted previous
     solution — one CasADi call, a full step. At the first sample (no previous solution)
-    it iterates to convergence from the auxiliary-law rollout, as ``"sqp"`` does.
+    it iterates to convergence from the auxiliary-law rollout, as ``"sqp"`` does. With the
+    sampled contraction row, a first move that fails the exact row is followed by full
+    SQP steps from the answer (at most :data:`ROW_ITERATIONS`).
 ``"sqp"``
     QPs until the scaled QP step ``max(|ΔX|, |ΔT| / T_max)`` is below ``sqp_tol`` or
     ``max_sqp_iterations`` is reached (then the step reports ``success = False`` and
@@ -46,7 +48,9 @@ class RealTimeLMPC(LMPCBase):
     """The dynamic LMPC solved by real-time iterations or SQP.
 
     With ``contraction_form = "sampled"`` each QP carries the sampled row linearised at
-    its linearisation point's first move; the answer check evaluates it exactly.
+    its linearisation point's first move and the row's curvature weighted by its
+    multiplier from the previous QP; a real-time iteration whose first move fails the
+    exact row continues with SQP steps; the answer check evaluates the row exactly.
 
     Parameters
     ----------
@@ -236,4 +240,4 @@ class RealTimeLMPC(LMPCBase):
         return SolveOutcome(w, success, message, iterations, clock() - tic)
 
 
-__all__ = ["RealTimeLMPC", "SolverMode"]
+__all__ = ["ROW_ITERATIONS", "RealTimeLMPC", "SolverMode"]
