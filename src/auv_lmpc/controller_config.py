@@ -16,6 +16,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Annotated, Any, Literal, cast, get_args
 
 import numpy as np
@@ -36,6 +37,8 @@ from auv_lmpc.kinematic import KinematicGains, KinematicLaw
 from auv_lmpc.limits import InputLimits
 from auv_lmpc.reference import Reference
 from auv_lmpc.scenario_bounds import (
+    MAX_SPEED,
+    MAX_YAW_RATE,
     Acceleration,
     SamplingPeriod,
     ScenarioError,
@@ -43,12 +46,16 @@ from auv_lmpc.scenario_bounds import (
     Weight,
     YawAcceleration,
 )
-from auv_lmpc.step_size import check_rk4_substeps, rk4_substeps_for
+from auv_lmpc.step_size import check_rk4_substeps, fastest_damping_rate, rk4_substeps_for
 from auv_lmpc.tuning import scaled_backstepping_gains, scaled_pid_gains
 from auv_lmpc.vehicle import VehicleParams
 
 _STRICT = ConfigDict(frozen=True, extra="forbid")
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+MAX_RK4_SUBSTEPS = 50
+"""Most RK4 substeps per sample of a predictor (``rk4_substeps``, set or automatic)."""
+CommandSpeed = Annotated[float, Field(gt=0, le=MAX_SPEED, allow_inf_nan=False)]
+CommandYawRate = Annotated[float, Field(gt=0, le=MAX_YAW_RATE, allow_inf_nan=False)]
 Deadline = Annotated[
     PositiveFloat | None,
     Field(
@@ -159,7 +166,7 @@ class LMPCConfig(BaseModel):
     thrust_rate_max: ThrustRate = Field(
         default=1000.0, description="N/s per thruster; per step: rate * sampling_period"
     )
-    rk4_substeps: Annotated[int, Field(ge=1, le=50)] | Literal["auto"] = Field(
+    rk4_substeps: Annotated[int, Field(ge=1, le=MAX_RK4_SUBSTEPS)] | Literal["auto"] = Field(
         default="auto",
         description=(
             "RK4 steps per sample in the predictor; auto: from the vehicle's fastest time"
@@ -296,7 +303,20 @@ class LMPCConfig(BaseModel):
         """
         t_max = self.thrust_max if self.thrust_max is not None else params.thrust_max
         if self.rk4_substeps == "auto":
-            return rk4_substeps_for(params, self.sampling_period, t_max)
+            rate = fastest_damping_rate(params, t_max)
+            need = (
+                rk4_substeps_for(params, self.sampling_period, t_max)
+                if math.isfinite(self.sampling_period * rate)
+                else None
+            )
+            if need is None or need > MAX_RK4_SUBSTEPS:
+                raise ScenarioError(
+                    f"controller.rk4_substeps: vehicle {params.name!r} has a fastest time"
+                    f" constant of {1 / rate:.3g} s, which needs more than {MAX_RK4_SUBSTEPS}"
+                    f" RK4 substeps per sampling_period = {self.sampling_period:g} s: lower"
+                    " the sampling period, or check the vehicle file's damping and inertia"
+                )
+            return need
         problem = check_rk4_substeps(params, self.sampling_period, t_max, self.rk4_substeps)
         if problem is not None:
             raise ScenarioError(f"controller.rk4_substeps: {problem}")
@@ -541,15 +561,15 @@ class KinematicLMPCConfig(_VelocityCommands, BaseModel):
         default=(1.0, 1.0), description="weights on u_e1 (m/s), u_e2 (rad/s)"
     )
     P: tuple[Weight, Weight, Weight] = (100.0, 100.0, 10.0)
-    speed_max: PositiveFloat = Field(default=1.5, description="|v| limit, m/s")
-    yaw_rate_max: PositiveFloat = Field(default=2.0, description="|w| limit, rad/s")
+    speed_max: CommandSpeed = Field(default=1.5, description="|v| limit, m/s")
+    yaw_rate_max: CommandYawRate = Field(default=2.0, description="|w| limit, rad/s")
     acceleration_max: Acceleration = Field(
         default=1.0, description="|dv/dt| limit, m/s^2; per step: value * sampling_period"
     )
     yaw_acceleration_max: YawAcceleration = Field(
         default=2.5, description="|dw/dt| limit, rad/s^2; per step: value * sampling_period"
     )
-    rk4_substeps: int = Field(default=1, ge=1, le=50)
+    rk4_substeps: int = Field(default=1, ge=1, le=MAX_RK4_SUBSTEPS)
     deadline: Deadline = None
     deadline_clock: DeadlineClockSetting = "cpu"
     gains: KinematicGains = KinematicGains()
@@ -587,8 +607,8 @@ class LOSConfig(_VelocityCommands, BaseModel):
     kind: Literal["los-pid"] = "los-pid"
     sampling_period: SamplingPeriod = 0.2
     gains: LOSGains = LOSGains()
-    speed_max: PositiveFloat = Field(default=1.5, description="|u_c| limit, m/s")
-    yaw_rate_max: PositiveFloat = Field(default=2.0, description="|r_c| limit, rad/s")
+    speed_max: CommandSpeed = Field(default=1.5, description="|u_c| limit, m/s")
+    yaw_rate_max: CommandYawRate = Field(default=2.0, description="|r_c| limit, rad/s")
     acceleration_max: Acceleration = Field(
         default=1.0, description="|du_c/dt| limit, m/s^2; per step: value * sampling_period"
     )
