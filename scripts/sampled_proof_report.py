@@ -10,12 +10,15 @@ no-rise level and ultimate bound; then the largest period at which it closes (bi
 between the listed periods). ``--json FILE`` also writes everything (the branch-and-bound
 results of every bound included).
 
-Run: ``python scripts/sampled_proof_report.py [NAME ...] [--json FILE]`` (about two minutes
-per scenario on an idle machine).
+Run: ``python scripts/sampled_proof_report.py [NAME ...] [--json FILE] [--roa PATTERN]`` (about
+two minutes per scenario on an idle machine). With ``--roa runs/evidence/roa-{name}/roa.json``
+the level is the certified level read from that ``roa.json`` (``scripts/_levels.py``) instead
+of ``LEVELS``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -37,14 +40,14 @@ SETTINGS = ProofSettings(
 only guard against a stalled machine, so the numbers do not depend on the machine's load)."""
 
 
-def report(name: str) -> dict[str, Any]:
-    """The proof for one scenario (module docstring)."""
+def report(name: str, rho_top: float | None = None) -> dict[str, Any]:
+    """The proof for one scenario (module docstring), on ``rho_top`` (default ``LEVELS``)."""
     tic = time.perf_counter()
     sc = load_scenario(name)
     _, sets = scenario_level_sets(sc, "the sampled-data theorem is proven")
     out = prove_sampled(
         sets,
-        rho_top=LEVELS[name],
+        rho_top=LEVELS[name] if rho_top is None else rho_top,
         t_end=sc.duration,
         settings=SETTINGS,
         substeps=lambda d: rk4_substeps_for(sets.params, d, sets.thrust_max),
@@ -98,10 +101,22 @@ def main(argv: list[str]) -> None:
         i = argv.index("--json")
         path = argv[i + 1]
         argv = argv[:i] + argv[i + 2 :]
+    roa = None
+    if "--roa" in argv:
+        i = argv.index("--roa")
+        roa = argv[i + 1]
+        argv = argv[:i] + argv[i + 2 :]
     names = argv or list(LEVELS)
     results = []
     for name in names:
-        out = report(name)
+        rho, source = None, "LEVELS"
+        if roa is not None:
+            from _levels import certified_level
+
+            level = certified_level(name, argparse.Namespace(roa=roa))
+            rho, source = float(level["rho_cert"]), str(level["source"])
+        out = report(name, rho)
+        out["level_source"] = source
         print_table(out)
         results.append(out)
     if path:
