@@ -169,16 +169,22 @@ def _t5s_proven(dir_: Path, case: str) -> str:
     that none is where that proof was not run."""
     path = dir_ / f"proof-{case}.json"
     if not path.exists():
-        return "none ([H1], [H2] estimated)"
+        if _t5s(dir_, case)["T5s"]["level_largest_invariant"] == 0.0:
+            return (
+                "none at 0.2 s (even the estimate finds no invariant level), other periods not run"
+            )
+        return "not run here (`scripts/sampled_proof_report.py`)"
     data = _read(path)
     proof = data[0] if isinstance(data, list) else data
     closes = sorted(float(r["delta"]) for r in proof["rows"] if r["closes"])
     best = proof.get("largest_delta_that_closes_s")
     if not closes:
         return f"none of {', '.join(_g(float(r['delta'])) for r in proof['rows'])} s"
+    st = proof.get("largest_delta_statement") or {}
     return (
-        "$\\delta$ = " + ", ".join(_g(d) for d in closes) + f" s, up to {_g(best)} s"
-        f" (on $\\rho$ = {_g(proof['rho_top'])})"
+        "$\\delta$ = " + ", ".join(_g(d) for d in closes) + f" s, up to {_g(best)} s (there"
+        f" $V \\le$ {_g(st.get('V_invariant'))} is invariant, no-rise level"
+        f" {_g(st.get('V_no_rise'))}; searched below $\\rho$ = {_g(proof['rho_top'])})"
     )
 
 
