@@ -4,8 +4,9 @@ the certified levels, from one command.
 
 Every number comes from a command run on the scenario's certified level ``rho_cert``, which
 is read from ``roa.json``, never typed in. The steps, per case (``DIR`` default
-``runs/evidence``; each step is one invocation of at most a few minutes under load, except
-the certificate of ``case1``, about 12 min):
+``runs/evidence``; with a load average of 10-20 on 2 cores each step took: the certificate
+1.5-5 min, the [T5]/[T5s] checks 2-4 min, the tube report 4-13 min, each pair of loops
+0.4-1.7 min, the proof 6-20 min; on an idle machine a fraction of that):
 
 1. ``auv-lmpc roa CASE --samples 0 --certificate-boxes 12000 --certificate-seconds 3600
    --out DIR/roa-CASE``: ``rho_cert`` (a proof) and the sampled estimate;
@@ -19,10 +20,13 @@ the certificate of ``case1``, about 12 min):
    ipopt, sqp, rti, rti-c: both contraction forms in that solver mode (IAE, convergence,
    fallbacks, mean solve time, rises of ``V`` classified against the [T5s] no-rise level of
    step 2) -> ``DIR/loops-CASE-MODE.json``;
-5. ``python scripts/guarantees_evidence.py forces --dir DIR``: the plant's force off the
+5. for ``case1-sampled`` and ``case2-sampled``: ``python scripts/sampled_proof_report.py CASE
+   --roa DIR/roa-{name}/roa.json --json DIR/proof-CASE.json``: [T5s] with [H1] and [H2] proven
+   by interval bounds, per sampling period (10-20 min each under load);
+6. ``python scripts/guarantees_evidence.py forces --dir DIR``: the plant's force off the
    model along ``case1-current`` and ``case2-mismatch`` (on and inside the certified levels
    of ``case1``, ``case2``) against the tolerated force of §9 -> ``DIR/forces.json``;
-6. ``python scripts/guarantees_evidence.py table --dir DIR``: prints the per-case evidence
+7. ``python scripts/guarantees_evidence.py table --dir DIR``: prints the per-case evidence
    table and the detailed tables (Markdown).
 
 ``python scripts/guarantees_evidence.py all --dir DIR`` runs every step whose output is
@@ -49,6 +53,8 @@ from auv_lmpc.scenario import load_scenario
 CASES = ("case1", "case2", "case1-sampled", "case2-sampled")
 MODES = ("ipopt", "sqp", "rti", "rti-c")
 FORMS = ("instantaneous", "sampled")
+PROVEN_CASES = ("case1-sampled", "case2-sampled")
+"""The cases ``scripts/sampled_proof_report.py`` proves [T5s] for (the certificate gains)."""
 HERE = Path(__file__).resolve().parent
 
 
@@ -547,6 +553,13 @@ def run_missing(dir_: Path, cases: list[str], modes: list[str]) -> None:
                                             "--mode", m, "--dir", str(dir_)])
             for m in modes
         ]  # fmt: skip
+        if c in PROVEN_CASES:
+            proof = dir_ / f"proof-{c}.json"
+            pattern = str(dir_ / "roa-{name}" / "roa.json")
+            steps.append(
+                (proof, [py, str(HERE / "sampled_proof_report.py"), c, "--roa", pattern,
+                         "--json", str(proof)])
+            )  # fmt: skip
         for target, cmd in steps:
             if not target.exists():
                 print("running:", " ".join(cmd[1:]), flush=True)
