@@ -147,3 +147,29 @@ def test_transient_of_case1_sampled_no_longer_falls_back(solver: str) -> None:
     assert float(np.min(margin)) >= -1e-4
     if solver == "rti":  # some steps needed the SQP steps after the real-time iteration
         assert int(np.max(runs[True].iterations[1:])) > 1
+
+
+def test_sqp_steps_after_the_real_time_iteration_stop_at_the_deadline() -> None:
+    """At t = 0.4 s of ``case1-sampled`` the real-time iteration's first move fails the
+    exact row (that step takes 5 QPs on time). A clock that jumps past the deadline during
+    the first QP stops the SQP steps before a second one, and the step falls back with
+    ``fallback-deadline`` to ``T_h``."""
+    sc = load_scenario("case1-sampled").replace(duration=0.4)
+    ref = sc.build_reference()
+    ctrl = _rti(sc)
+    res = simulate(sc.build_plant(), ctrl, ref, state0=sc.initial_state.state, duration=0.4)
+    offset = [0.0]
+    ctrl.clock = lambda: offset[0]
+    solve = ctrl.qp.solve
+    calls = []
+
+    def late_solve(*args: Any, **kw: Any) -> Any:
+        calls.append(1)
+        offset[0] += 2 * ctrl.deadline_s  # this QP overran the deadline
+        return solve(*args, **kw)
+
+    ctrl.qp.solve = late_solve  # type: ignore[method-assign]
+    step = ctrl.step(0.4, res.states[-1])
+    assert len(calls) == 1
+    assert step.status is StepStatus.FALLBACK_DEADLINE
+    assert step.extras["candidate_gap"] == 0.0  # T_h applied
