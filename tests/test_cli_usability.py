@@ -256,3 +256,11 @@ def test_quiet_prints_only_where_the_outputs_went(tmp_path):
 def test_check_takes_set_like_run(tmp_path):
     result = runner.invoke(app, ["check", "case1", "--set", "controller.thrust_max=60"])
     _clean_error(result.exit_code, result.output, "not feasible", "allow-infeasible-reference")
+
+
+def test_summary_says_why_steps_fell_back(tmp_path):
+    # a deadline no solve meets: every step falls back, and the summary says it was that
+    args = ["run", "case1", "--set", "duration=0.4", "--set", "controller.deadline=1e-9"]
+    result = runner.invoke(app, [*args, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 0, result.output
+    assert "2 (deadline 2)" in result.output, result.output

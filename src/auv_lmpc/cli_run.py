@@ -3,6 +3,7 @@ printed, and the list of the built-in ones."""
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -114,6 +115,17 @@ def _peak_rows(metrics: dict[str, Any], output: RunOutput | None) -> list[tuple[
     ]
 
 
+def _fallbacks_cell(metrics: dict[str, Any], output: RunOutput | None) -> str:
+    """The fallback count and, if any, how many of each kind (``5 (deadline 5)``)."""
+    count = str(metrics["fallback_count"])
+    if output is None or not metrics["fallback_count"]:
+        return count
+    kinds = Counter(
+        s.value.removeprefix("fallback-") for s in output.result.status if s.is_fallback
+    )
+    return f"{count} ({', '.join(f'{k} {n}' for k, n in sorted(kinds.items()))})"
+
+
 def summary_table(metrics: dict[str, Any], title: str, output: RunOutput | None = None) -> Table:
     """The end-of-run summary (``output``: labels the inputs of a non-thrust vehicle)."""
     table = Table(title=escape(title), show_header=True, header_style="bold")
@@ -137,7 +149,7 @@ def summary_table(metrics: dict[str, Any], title: str, output: RunOutput | None 
             f"{metrics[f'{limit}_limit_active_steps']} / {metrics['rate_limit_active_steps']} / "
             f"{metrics['contraction_active_steps']} of {metrics['steps']}",
         ),
-        ("fallbacks", str(metrics["fallback_count"])),
+        ("fallbacks", _fallbacks_cell(metrics, output)),
         ("contraction violations", str(metrics["contraction_violations"])),
         (
             "solve time median / p95 / max",

@@ -40,7 +40,7 @@ True
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import casadi as ca
 import numpy as np
@@ -75,6 +75,7 @@ def sinc(theta: Any) -> Any:
 MAX_KINEMATIC_GAIN = 1e4
 """Largest accepted gain of the bounded law (a plausibility bound: the defaults are 0.8–2;
 far larger gains overflow the law's products)."""
+KinematicGain = Annotated[float, Field(gt=0, le=MAX_KINEMATIC_GAIN, allow_inf_nan=False)]
 
 
 class KinematicGains(BaseModel):
@@ -89,27 +90,9 @@ class KinematicGains(BaseModel):
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
-    lambda1: float = Field(
-        default=2.0,
-        gt=0,
-        le=MAX_KINEMATIC_GAIN,
-        allow_inf_nan=False,
-        description="weight of the position term of V",
-    )
-    xi1: float = Field(
-        default=1.5,
-        gt=0,
-        le=MAX_KINEMATIC_GAIN,
-        allow_inf_nan=False,
-        description="heading gain, rad/s",
-    )
-    xi2: float = Field(
-        default=0.8,
-        gt=0,
-        le=MAX_KINEMATIC_GAIN,
-        allow_inf_nan=False,
-        description="along-track gain, m/s",
-    )
+    lambda1: KinematicGain = Field(default=2.0, description="weight of the position term of V")
+    xi1: KinematicGain = Field(default=1.5, description="heading gain, rad/s")
+    xi2: KinematicGain = Field(default=0.8, description="along-track gain, m/s")
 
 
 def tracking_error(eta: np.ndarray, eta_d: np.ndarray) -> np.ndarray:

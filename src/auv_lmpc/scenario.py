@@ -131,7 +131,10 @@ class Scenario(BaseModel):
         delta = self.controller.sampling_period
         steps = self.duration / delta
         if steps < 1.0 - 1e-9:
-            raise ValueError("duration must be at least one controller.sampling_period")
+            raise ValueError(
+                f"duration ({self.duration:g} s) must be at least one"
+                f" controller.sampling_period ({delta:g} s)"
+            )
         if steps > MAX_STEPS:
             raise ValueError(
                 f"duration / controller.sampling_period is {steps:.0f} steps, above the"
