@@ -51,6 +51,7 @@ from auv_lmpc.plant import integrate_hold
 from auv_lmpc.rate_tube import TubeSettings, tube_certificate
 from auv_lmpc.roa_certificate import CertifiedLevel
 from auv_lmpc.run_result import RunResult, load_run, run
+from auv_lmpc.sampled_proof import ProofSettings, prove_sampled
 from auv_lmpc.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from auv_lmpc.simulation import SimulationResult, simulate
 from auv_lmpc.vehicle import VehicleParams, load_vehicle
@@ -77,6 +78,7 @@ __all__ = [
     "InputLimits",
     "OutputFolderError",
     "Prediction",
+    "ProofSettings",
     "RunResult",
     "Scenario",
     "ScenarioError",
@@ -89,6 +91,7 @@ __all__ = [
     "load_run",
     "load_scenario",
     "load_vehicle",
+    "prove_sampled",
     "run",
     "scenario_level_sets",
     "simulate",
