@@ -1,5 +1,5 @@
-"""``auv-lmpc roa`` (the region of attraction, sampled) and ``consistency`` (the EKF's
-Monte-Carlo consistency test)."""
+"""``auv-lmpc roa`` (the region of attraction, sampled) and ``consistency`` (the
+estimator's Monte-Carlo consistency test, EKF or UKF)."""
 
 from __future__ import annotations
 
@@ -119,7 +119,8 @@ def roa(
 
 def consistency(
     scenario: Annotated[
-        str, typer.Argument(help="Built-in scenario name or TOML path with [sensors] and an EKF.")
+        str,
+        typer.Argument(help="Built-in scenario or TOML path with [sensors] and an [estimator]."),
     ],
     seeds: Annotated[int, typer.Option("--seeds", help="Runs (sensor seeds).")] = 50,
     first_seed: Annotated[int, typer.Option("--first-seed", help="First sensor seed.")] = 0,

@@ -1,4 +1,5 @@
-"""Monte-Carlo consistency of the EKF in the closed loop (``auv-lmpc consistency``).
+"""Monte-Carlo consistency of the estimator (EKF or UKF) in the closed loop
+(``auv-lmpc consistency``).
 
 A filter is consistent when its errors are as large as its covariance says: the
 normalised estimation error squared ``eps_k = e_k^T P_k^-1 e_k`` of an ``n``-dimensional
@@ -258,7 +259,7 @@ def monte_carlo(
     Raises
     ------
     ScenarioError
-        If the scenario has no ``[sensors]`` and EKF ``[estimator]``, or ``seeds < 2``.
+        If the scenario has no ``[sensors]`` and ``[estimator]``, or ``seeds < 2``.
     """
     if scenario.sensors is None or scenario.estimator is None:
         raise ScenarioError(
