@@ -6,7 +6,9 @@ current of 0.1, 0.2 m/s, 80 N on the two forward thrusters) it predicts for 0.05
 2 s with no reading and no process noise, by the EKF and by the UKF with several
 sigma-point settings, and compares the predicted velocity mean and covariance with those
 of 20 000 samples of the prior propagated through the same RK4 steps (the reference: the
-sampled distribution, not a Gaussian). It also times one filter update cycle of each.
+sampled distribution, not a Gaussian). It also times one filter update cycle of each, and
+20 s of the closed loop of ``case1-current-ekf`` against ``case1-current-ukf`` (CPU time,
+median of three, alternated in this process).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from auv_lmpc.estimation.ekf import ExtendedKalmanFilter, transition
 from auv_lmpc.estimation.sensors import Measurement
 from auv_lmpc.estimation.ukf import UnscentedKalmanFilter
+from auv_lmpc.runner import run_scenario
 from auv_lmpc.scenario import load_scenario
 
 SAMPLES = 20_000
@@ -83,6 +86,19 @@ def main() -> None:
     ekf_t, ukf_t = times.values()
     print(f"\none 0.1 s cycle (predict + one reading): EKF {1e3 * ekf_t:.3f} ms, UKF"
           f" {1e3 * ukf_t:.3f} ms, ratio {ukf_t / ekf_t:.1f} (same process)")  # fmt: skip
+
+    loops = {k: load_scenario(f"case1-current-{k}").replace(duration=20.0) for k in ("ekf", "ukf")}
+    cpu: dict[str, list[float]] = {k: [] for k in loops}
+    for k in loops:
+        run_scenario(loops[k])  # build everything once
+    for _ in range(3):
+        for k, loop in loops.items():
+            start = time.process_time()
+            run_scenario(loop)
+            cpu[k].append(time.process_time() - start)
+    ekf_run, ukf_run = (sorted(v)[1] for v in cpu.values())
+    print(f"20 s closed loop (CPU): EKF {ekf_run:.2f} s, UKF {ukf_run:.2f} s,"
+          f" ratio {ukf_run / ekf_run:.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":
