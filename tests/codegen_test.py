@@ -161,8 +161,9 @@ def test_offset_free_in_c_applies_the_python_thrusts() -> None:
     sc = load_scenario("case1-current-ekf").model_copy(update={"duration": 10.0})
     cfg = sc.controller
     assert isinstance(cfg, LMPCConfig) and cfg.offset_free
-    # rti-c refuses the integral action (the generated C has none): both without it
-    update = {"deadline": 60.0, "integral_time": None}
+    # the scenario's integral action is kept: rti-c applies it around the C step
+    assert cfg.integral_time is not None
+    update = {"deadline": 60.0}
     sc = sc.model_copy(update={"controller": cfg.model_copy(update=update)})
     py, _ = estimated_loop(with_solver(sc, "rti"))
     c, ctrl = estimated_loop(with_solver(sc, "rti-c"))

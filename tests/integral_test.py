@@ -85,8 +85,10 @@ def test_integral_settings_are_checked(caplog: pytest.LogCaptureFixture) -> None
     with caplog.at_level(logging.WARNING, logger="auv_lmpc"):
         ctrl = plain.build(sc.vehicle_params, sc.build_reference())
     assert ctrl.integral is None and "has no effect without offset_free" in caplog.text
-    with pytest.raises(CodegenError, match="controller.integral_time = 2.0: the generated C"):
-        check_config(sc.controller.model_copy(update={"solver": "rti-c"}))
+    # rti-c applies it in Python around the C step; the standalone C of codegen refuses it
+    check_config(sc.controller.model_copy(update={"solver": "rti-c"}))
+    with pytest.raises(CodegenError, match="controller.integral_time = 2.0: the standalone"):
+        check_config(sc.controller, standalone=True)
     # compare: the integral action goes with the offset-free mode, never without it
     assert controller_variant(sc, "lmpc+offset-free").controller.integral_time == 2.0
     assert controller_variant(sc, "lmpc").controller.integral_time is None

@@ -91,7 +91,7 @@ def codegen(
     folder = OutputFolder(out, overwrite=overwrite, command="codegen")
     with writing(out), folder.staged() as staging:
         with user_errors(scenario):
-            check_config(cfg)
+            check_config(cfg, standalone=True)
             problem = cfg.problem(sc.vehicle_params, sc.build_reference())
             check_supported(problem)
             package = write_package(

@@ -28,6 +28,7 @@ from auv_lmpc.backstepping import BacksteppingLaw
 from auv_lmpc.codegen.build import build_shared, cache_key, cache_root, require_compiler
 from auv_lmpc.codegen.generate import CodegenError, CodegenOptions, write_package
 from auv_lmpc.controllers.base import ControlStep, StepStatus, checked_disturbance
+from auv_lmpc.controllers.integral import PositionIntegral
 from auv_lmpc.controllers.lmpc_base import LMPCProblem, resolve_deadline
 from auv_lmpc.controllers.ocp import N_DISTURBANCE
 
@@ -59,6 +60,11 @@ _SUPPORTED_FIELDS = {
     "name",
     "offset_free",
 }
+_WRAPPER_FIELDS = {"integral_time", "integral_band"}
+"""Settings that ``solver = "rti-c"`` applies in Python around the generated step (the
+integral action shifts the measured position before each C step, exactly as the Python
+controller does before its own); the standalone C of ``auv-lmpc codegen`` has no code for
+them and refuses them."""
 _LOCKS: dict[str, threading.Lock] = {}
 
 
@@ -86,9 +92,12 @@ _KNOWN_CONFIG = {
 }
 
 
-def check_config(cfg: Any) -> None:
+def check_config(cfg: Any, *, standalone: bool = False) -> None:
     """Refuse ``[controller]`` settings the generated C has no code for (a setting added
     to the Python controller later is refused until the C implements it).
+
+    ``standalone`` is the package of ``auv-lmpc codegen``, which also refuses the settings
+    that ``solver = "rti-c"`` applies in Python around the C step (the integral action).
 
     Raises
     ------
@@ -101,12 +110,22 @@ def check_config(cfg: Any) -> None:
             if name in _KNOWN_CONFIG[prefix]:
                 continue
             value = getattr(model, name)
-            if value != field.get_default(call_default_factory=True):
+            if value == field.get_default(call_default_factory=True):
+                continue
+            if prefix == "" and name in _WRAPPER_FIELDS:
+                if not standalone:
+                    continue
                 raise CodegenError(
-                    f"controller.{prefix}{name} = {value!r}: the generated C (solver = 'rti-c',"
-                    " auv-lmpc codegen) does not implement this setting; leave it at its"
-                    " default or use solver = 'rti'"
+                    f"controller.{name} = {value!r}: the standalone generated C has no"
+                    " integral action (solver = 'rti-c' applies it in Python around the C"
+                    " step); for auv-lmpc codegen use a scenario without integral_time, or"
+                    " add the shift to the measured position before lmpc_step"
                 )
+            raise CodegenError(
+                f"controller.{prefix}{name} = {value!r}: the generated C (solver = 'rti-c',"
+                " auv-lmpc codegen) does not implement this setting; leave it at its"
+                " default or use solver = 'rti'"
+            )
     if cfg.qp.solver not in ("auto", "daqp"):
         raise CodegenError(
             f"controller.qp.solver = {cfg.qp.solver!r}: the generated C solves the condensed "
@@ -114,8 +133,10 @@ def check_config(cfg: Any) -> None:
         )
 
 
-def check_supported(problem: LMPCProblem) -> None:
-    """Refuse a problem the generated C does not implement (never differ silently).
+def check_supported(problem: LMPCProblem, *, standalone: bool = True) -> None:
+    """Refuse a problem the generated C does not implement (never differ silently);
+    with ``standalone = False`` (``solver = "rti-c"``) the settings its Python wrapper
+    applies around the C step are accepted.
 
     Raises
     ------
@@ -123,7 +144,7 @@ def check_supported(problem: LMPCProblem) -> None:
         For a problem setting the C has no code for (named in the message).
     """
     for f in dataclasses.fields(problem):
-        if f.name in _SUPPORTED_FIELDS:
+        if f.name in _SUPPORTED_FIELDS or (not standalone and f.name in _WRAPPER_FIELDS):
             continue
         value = getattr(problem, f.name)
         default = f.default if f.default is not dataclasses.MISSING else None
@@ -174,7 +195,7 @@ def describe_problem(problem: LMPCProblem, options: CodegenOptions) -> dict[str,
 def compiled_library(problem: LMPCProblem, options: CodegenOptions | None = None) -> Path:
     """The shared library of ``problem``'s generated step, from the cache or built now."""
     opts = options or CodegenOptions()
-    check_supported(problem)
+    check_supported(problem, standalone=False)  # the integral action runs in Python
     cc = require_compiler()
     folder = cache_root() / cache_key(describe_problem(problem, opts))
     lib = folder / "liblmpc.so"
@@ -275,6 +296,18 @@ class CompiledLMPC:
         self._mem = ctypes.create_string_buffer(lib.lmpc_memory_size())
         self._out = out_type()
         self.offset_free = problem.offset_free
+        # the integral action shifts the measured position before each C step, as the
+        # Python controller does before its own (LMPCBase.step)
+        self.integral = (
+            None
+            if problem.integral_time is None
+            else PositionIntegral(
+                problem.reference,
+                problem.integral_time,
+                problem.integral_band,
+                problem.sampling_period,
+            )
+        )
         self._x = np.zeros(6)
         self._T0 = np.zeros(nu)
         self._d = np.zeros(N_DISTURBANCE)
@@ -289,14 +322,18 @@ class CompiledLMPC:
                 raise CodegenError("lmpc_init failed (DAQP's workspace could not be set up)")
 
     def run_summary(self) -> dict[str, int | float | bool]:
-        """Run-level record: the step ran as generated C."""
-        return {"qp_data_compiled": True, "generated_c": True}
+        """Run-level record: the step ran as generated C (and, with ``integral_time``, the
+        integral action's record, as the Python controller's)."""
+        integral = {} if self.integral is None else dict(self.integral.summary())
+        return {**integral, "qp_data_compiled": True, "generated_c": True}
 
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
         """Forget the warm start; ``command0`` is the thrust applied before ``t0``."""
         self._x[:] = np.asarray(state0, dtype=float)
         self._T0[:] = np.asarray(command0, dtype=float)
         self._d[:] = 0.0  # as lmpc_reset does
+        if self.integral is not None:
+            self.integral.reset()
         with self._lock:
             self._lib.lmpc_reset_mem(self._mem_ptr, float(t0), self._x_ptr, self._T0_ptr)
 
@@ -326,8 +363,9 @@ class CompiledLMPC:
             self._lib.lmpc_set_qp_iteration_limit_mem(self._mem_ptr, int(limit))
 
     def step(self, t: float, state: np.ndarray) -> ControlStep:
-        """One sampling instant in C: the thrust to hold over ``[t, t + delta)``."""
-        self._x[:] = state
+        """One sampling instant in C: the thrust to hold over ``[t, t + delta)`` (with
+        ``integral_time``, at the state shifted by the integral action)."""
+        self._x[:] = state if self.integral is None else self.integral.shifted(t, state)
         out = self._out
         tic = time.perf_counter()
         with self._lock:
