@@ -143,6 +143,10 @@ def test_ukf_settings_are_checked_on_load() -> None:
         EstimatorConfig(kind="ukf", sigma_kappa=-12.0)
     with pytest.raises(ValidationError, match="sigma_alpha"):
         EstimatorConfig(kind="ukf", sigma_alpha=0.0)
+    # far outside the transform's usual ranges the prediction was not finite (a traceback)
+    for name, value in (("sigma_alpha", 100.0), ("sigma_beta", 1e6), ("sigma_kappa", 1e6)):
+        with pytest.raises(ValidationError, match=f"{name}\n.*less than or equal"):
+            EstimatorConfig.model_validate({"kind": "ukf", name: value})
     with pytest.raises(ValueError, match="alpha\\^2 \\(n \\+ kappa\\) > 0"):
         UnscentedKalmanFilter(FALCON, EKFSettings(sigma_kappa=-12.0))
 

@@ -115,16 +115,23 @@ class EstimatorConfig(BaseModel):
         " initial state and zero disturbance",
     )
 
-    sigma_alpha: PositiveFloat | None = Field(
+    # The bounds are the scaled unscented transform's usual ranges (Wan & van der Merwe
+    # 2000: 1e-4 <= alpha <= 1, beta = 2 for a Gaussian, kappa = 0 or 3 - n): far outside
+    # them the sigma points leave the vehicle model's range (alpha = 100 puts them 100
+    # standard deviations out) and the prediction is not finite.
+    sigma_alpha: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = Field(
         default=None,
-        description="ukf: spread of the sigma points (scaled unscented transform; default 1)",
+        description="ukf: spread of the sigma points, in (0, 1] (scaled unscented transform;"
+        " default 1)",
     )
-    sigma_beta: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
+    sigma_beta: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] | None = Field(
         default=None,
-        description="ukf: prior knowledge of the distribution (2 for a Gaussian, the default)",
+        description="ukf: prior knowledge of the distribution, in [0, 10] (2 for a Gaussian,"
+        " the default)",
     )
-    sigma_kappa: Annotated[float, Field(allow_inf_nan=False)] | None = Field(
-        default=None, description="ukf: secondary scaling of the sigma points (default 0)"
+    sigma_kappa: Annotated[float, Field(le=10, allow_inf_nan=False)] | None = Field(
+        default=None,
+        description="ukf: secondary scaling of the sigma points, at most 10 (default 0)",
     )
 
     @field_validator("initial_std")
