@@ -298,16 +298,7 @@ class CompiledLMPC:
         self.offset_free = problem.offset_free
         # the integral action shifts the measured position before each C step, as the
         # Python controller does before its own (LMPCBase.step)
-        self.integral = (
-            None
-            if problem.integral_time is None
-            else PositionIntegral(
-                problem.reference,
-                problem.integral_time,
-                problem.integral_band,
-                problem.sampling_period,
-            )
-        )
+        self.integral = PositionIntegral.of(problem)
         self._x = np.zeros(6)
         self._T0 = np.zeros(nu)
         self._d = np.zeros(N_DISTURBANCE)

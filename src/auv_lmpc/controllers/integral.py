@@ -41,10 +41,25 @@ Examples
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
 from auv_lmpc.reference import Reference
+
+
+class _IntegralSettings(Protocol):
+    """What :meth:`PositionIntegral.of` reads of a tracking problem (``LMPCProblem``)."""
+
+    @property
+    def reference(self) -> Reference: ...
+    @property
+    def integral_time(self) -> float | None: ...
+    @property
+    def integral_band(self) -> float: ...
+    @property
+    def sampling_period(self) -> float: ...
+
 
 MIN_INTEGRAL_PERIODS = 5
 """``integral_time`` must be at least this many sampling periods: the integrator has to be
@@ -139,6 +154,19 @@ class PositionIntegral:
             self.paused += 1
         x[:2] += shift
         return x
+
+    @classmethod
+    def of(cls, problem: _IntegralSettings) -> PositionIntegral | None:
+        """The integral action of a tracking problem (``None`` without ``integral_time``):
+        the one construction for the Python controllers and the generated C's wrapper."""
+        if problem.integral_time is None:
+            return None
+        return cls(
+            problem.reference,
+            problem.integral_time,
+            problem.integral_band,
+            problem.sampling_period,
+        )
 
     def summary(self) -> dict[str, float | int]:
         """Run-level record (``metrics.json``)."""

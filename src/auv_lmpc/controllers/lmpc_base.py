@@ -417,16 +417,7 @@ class LMPCBase:
         self._T_prev = np.zeros(params.n_thrusters)
         self._last: tuple[StepProblem, np.ndarray | None, StepStatus] | None = None
         self._last_prediction: Prediction | None = None
-        self.integral = (
-            None
-            if problem.integral_time is None
-            else PositionIntegral(
-                problem.reference,
-                problem.integral_time,
-                problem.integral_band,
-                problem.sampling_period,
-            )
-        )
+        self.integral = PositionIntegral.of(problem)
 
     # ------------------------------------------------------------------ interface
     def reset(self, t0: float, state0: np.ndarray, command0: np.ndarray) -> None:
