@@ -79,6 +79,8 @@ def test_load_scenario_from_name_path_text_and_dict(tmp_path: Path) -> None:
         al.load_scenario("no-such-case")
     with pytest.raises(al.ScenarioError, match="not valid TOML"):
         al.load_scenario("duration = = 3")
+    with pytest.raises(TypeError, match="not int \\(5\\)"):  # was "neither a built-in"
+        al.load_scenario(5)  # type: ignore[arg-type]
 
 
 def test_dict_and_text_are_validated_like_a_file() -> None:

@@ -67,3 +67,13 @@ def test_monte_carlo_starts_each_run_from_its_drawn_prior(monkeypatch) -> None:
     common = monte_carlo(sc, seeds=2, settle=0.0, draw_prior=False)
     assert seen[2:] == [None, None]
     assert "common to all runs" in common.summary()["prior"]
+
+
+def test_monte_carlo_refuses_a_settle_that_leaves_no_instant() -> None:
+    # from Python as from the CLI: a NaN or too long settle gave NaN verdicts, no error
+    from auv_lmpc.scenario import ScenarioError
+
+    sc = load_scenario("case1-current-ekf")
+    for settle in (float("nan"), sc.duration, -1.0):
+        with pytest.raises(ScenarioError, match=r"--settle \(settle\) must be .* got"):
+            monte_carlo(sc, seeds=2, settle=settle)

@@ -3,7 +3,6 @@ estimator's Monte-Carlo consistency test, EKF or UKF)."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated
 
@@ -13,7 +12,6 @@ from rich.table import Table
 
 from auv_lmpc.certified_region import CERTIFICATE_CELL_SECONDS, CERTIFICATE_HEADING_CELLS
 from auv_lmpc.cli_common import (
-    EXIT_USER_ERROR,
     QUIET,
     CertificateBoxesOption,
     CertificateCellSecondsOption,
@@ -29,7 +27,6 @@ from auv_lmpc.cli_common import (
     load_or_exit,
     out_option,
     output_folder,
-    print_error,
     progress_bar,
     staged_outputs,
     track,
@@ -156,12 +153,6 @@ def consistency(
     with user_errors(scenario):
         if duration is not None:
             sc = type(sc).model_validate({**sc.model_dump(), "duration": duration})
-    if not (math.isfinite(settle) and 0.0 <= settle < sc.duration):
-        print_error(
-            f"--settle must be a number of seconds from 0 to below the run's duration"
-            f" ({sc.duration:g} s), got {settle!r}: the verdict counts the instants after it"
-        )
-        raise typer.Exit(EXIT_USER_ERROR)
     with user_errors(scenario), progress_bar("runs") as progress:
         on_run = track(progress, f"{sc.name}: seeds", seeds)
         result = monte_carlo(

@@ -398,6 +398,8 @@ def load_scenario(source: str | Path | Mapping[str, Any]) -> Scenario:
         If the file does not exist or is not valid TOML.
     pydantic.ValidationError
         If the content is invalid (each error names its field).
+    TypeError
+        If ``source`` is none of the above (e.g. a number).
 
     Examples
     --------
@@ -409,6 +411,11 @@ def load_scenario(source: str | Path | Mapping[str, Any]) -> Scenario:
     """
     if isinstance(source, Mapping):
         return scenario_from_data(dict(source), None)
+    if not isinstance(source, str | Path):
+        raise TypeError(
+            f"load_scenario: source must be a built-in name, a path, TOML text or a dict,"
+            f" not {type(source).__name__} ({source!r})"
+        )
     name = str(source)
     builtins = builtin_scenarios()
     base_dir: Path | None

@@ -30,6 +30,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -264,8 +265,15 @@ def monte_carlo(
     Raises
     ------
     ScenarioError
-        If the scenario has no ``[sensors]`` and ``[estimator]``, or ``seeds < 2``.
+        If the scenario has no ``[sensors]`` and ``[estimator]``, ``seeds < 2``, or
+        ``settle`` leaves no instant to judge.
     """
+    if not (math.isfinite(settle) and 0.0 <= settle < scenario.duration):
+        raise ScenarioError(
+            f"--settle (settle) must be a number of seconds from 0 to below the run's duration"
+            f" ({scenario.duration:g} s), got {settle!r}: the verdict counts the instants"
+            " after it"
+        )
     if scenario.sensors is None or scenario.estimator is None:
         raise ScenarioError(
             f"{scenario.name}: the consistency test needs [sensors] and an [estimator]"
