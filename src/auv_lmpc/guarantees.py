@@ -41,7 +41,7 @@ import numpy as np
 
 from auv_lmpc.allocation import ThrustAllocator
 from auv_lmpc.backstepping import BacksteppingLaw
-from auv_lmpc.controllers.contraction import SAMPLED_TOL_ABS, SAMPLED_TOL_REL, SampledContraction
+from auv_lmpc.controllers.contraction import SampledContraction, sampled_tolerance
 from auv_lmpc.level_sets import inertia_factor
 from auv_lmpc.one_step import OneStepMap
 from auv_lmpc.plant import DynamicPlant, integrate_hold
@@ -270,7 +270,7 @@ def one_step_bound(
         V_true = float(predictor.value_at_state(x_plant, ref.state[1]))
         eps_F = max(eps_F, abs(np.sqrt(max(V_true, 0.0)) - np.sqrt(max(V_pred, 0.0))))
     # The answer check accepts V_pred <= V_aux + tol: W_pred <= W_aux + sqrt(tol).
-    tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * (max(row_scales) if row_scales else 0.0)
+    tol = sampled_tolerance(max(row_scales) if row_scales else 0.0)
     eps_c = float(np.sqrt(tol))
     eps_F = max(eps_F, float(eps_predictor_min))
     eps = eps_F + eps_c

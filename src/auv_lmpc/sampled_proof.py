@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from auv_lmpc.controllers.contraction import SAMPLED_TOL_ABS, SAMPLED_TOL_REL
+from auv_lmpc.controllers.contraction import sampled_tolerance
 from auv_lmpc.guarantees import decay_rate
 from auv_lmpc.level_sets import BacksteppingLevelSets
 from auv_lmpc.rate_tube import sup_over_level, tube_functions
@@ -345,7 +345,7 @@ def proven_statement(
 
 def tolerance_term(row_scale: float) -> float:
     """``eps_c = sqrt(SAMPLED_TOL_ABS + SAMPLED_TOL_REL |d V_next / d T|)`` (W units)."""
-    return float(np.sqrt(SAMPLED_TOL_ABS + SAMPLED_TOL_REL * row_scale))
+    return float(np.sqrt(sampled_tolerance(row_scale)))
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,18 @@ SAMPLED_TOL_REL = 1e-5
 """Tolerance (N) on the sampled row normalised by ``|d V_next / d T|`` at ``T_h``: an answer
 passes if ``V_next(T_0) <= V_next(T_h) + SAMPLED_TOL_ABS + SAMPLED_TOL_REL |grad|``."""
 
+
+def sampled_tolerance(row_scale: float) -> float:
+    """The answer check's tolerance (J) on the sampled row at the row scale
+    ``|d V_next / d T|``: ``SAMPLED_TOL_ABS + SAMPLED_TOL_REL * row_scale``; the one
+    formula for the controllers' checks and the guarantees that quote it.
+
+    >>> sampled_tolerance(0.0) == SAMPLED_TOL_ABS
+    True
+    """
+    return SAMPLED_TOL_ABS + SAMPLED_TOL_REL * row_scale
+
+
 ContractionForm = Literal["sampled", "instantaneous"]
 CONTRACTION_FORMS: tuple[str, ...] = ("sampled", "instantaneous")
 """Accepted values of ``contraction``."""
@@ -165,6 +177,7 @@ class SampledContraction:
 __all__ = [
     "SAMPLED_TOL_ABS",
     "SAMPLED_TOL_REL",
+    "sampled_tolerance",
     "CONTRACTION_FORMS",
     "ContractionForm",
     "SampledContraction",

@@ -55,11 +55,10 @@ from auv_lmpc.casadi_buffer import BufferedFunction
 from auv_lmpc.controllers.base import ControlStep, Prediction, StepStatus, checked_disturbance
 from auv_lmpc.controllers.contraction import (
     CONTRACTION_FORMS,
-    SAMPLED_TOL_ABS,
-    SAMPLED_TOL_REL,
     ContractionForm,
     SampledContraction,
     normalised_row,
+    sampled_tolerance,
 )
 from auv_lmpc.controllers.guard import (
     Clock,
@@ -633,7 +632,7 @@ class LMPCBase:
                 return problem.T_h, StepStatus.FALLBACK_INFEASIBLE
             T_apply = np.minimum(np.maximum(T_apply, problem.T_h - c_T), problem.T_h + c_T)
         if self.sampled and status is StepStatus.OPTIMAL:
-            tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * problem.row_scale
+            tol = sampled_tolerance(problem.row_scale)
             if self._predicted_next(problem, T_apply) > problem.V_next_aux + tol:
                 return problem.T_h, StepStatus.FALLBACK_INFEASIBLE
         return T_apply, status

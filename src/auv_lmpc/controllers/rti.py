@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from auv_lmpc.controllers.base import StepStatus
-from auv_lmpc.controllers.contraction import SAMPLED_TOL_ABS, SAMPLED_TOL_REL
+from auv_lmpc.controllers.contraction import sampled_tolerance
 from auv_lmpc.controllers.guard import DeadlineClock, SolveOutcome, failed
 from auv_lmpc.controllers.lmpc_base import LMPCBase, LMPCProblem, StepProblem
 from auv_lmpc.controllers.merit import L1MeritLineSearch
@@ -177,7 +177,7 @@ class RealTimeLMPC(LMPCBase):
         QPs added."""
         if not self.sampled or problem.x_ref is None:
             return w, 0
-        tol = SAMPLED_TOL_ABS + SAMPLED_TOL_REL * problem.row_scale
+        tol = sampled_tolerance(problem.row_scale)
         for extra in range(self.row_iterations):
             T_0 = w[self._u0]
             if self._predicted_next(problem, T_0) <= problem.V_next_aux + tol:
